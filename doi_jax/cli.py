@@ -1,0 +1,59 @@
+"""The `doi` command line: `doi collect`, `doi train`, `doi eval`.
+
+Each sub-command lives in its own module with a `main(argv) -> int`; this file only
+dispatches, so `doi --help` is instant and does not import JAX.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+from doi_jax.errors import UserError
+
+COMMANDS = {
+    "collect": ("doi_jax.collect", "train the DOMINO diversity trainer and write offline.hdf5 / expert.hdf5"),
+    "train": ("doi_jax.train", "train DOI skills offline from a dataset folder (ε sweep in one program)"),
+    "eval": ("doi_jax.evaluate", "evaluate a trained run in simulation; write eval.json, figures, videos, report.md"),
+}
+
+USAGE = """usage: doi {collect,train,eval} [options]
+
+Diverse Offline Imitation in JAX.
+
+commands:
+%s
+
+`doi COMMAND --help` lists every option of a command; any config field can be overridden.
+Typical:  doi collect --config default --out data/default
+          doi train --data data/default --config default --out runs/default --epsilon 0 1 2 4
+          doi eval --run runs/default
+"""
+
+
+def main(argv: list[str] | None = None) -> int:
+  argv = sys.argv[1:] if argv is None else list(argv)
+  if not argv or argv[0] in ("-h", "--help"):
+    print(USAGE % "\n".join(f"  {k:<8} {v[1]}" for k, v in COMMANDS.items()))
+    return 0
+  if argv[0] in ("-V", "--version"):
+    from doi_jax import __version__
+    print(__version__)
+    return 0
+  cmd, rest = argv[0], argv[1:]
+  if cmd not in COMMANDS:
+    print(f"doi: error: unknown command {cmd!r}; choose from {', '.join(COMMANDS)}", file=sys.stderr)
+    return 2
+  module = importlib.import_module(COMMANDS[cmd][0])
+  try:
+    return int(module.main(rest) or 0)
+  except UserError as e:
+    print(f"doi {cmd}: error: {e}", file=sys.stderr)
+    return 2
+  except KeyboardInterrupt:
+    print(f"doi {cmd}: interrupted; run the same command again to resume", file=sys.stderr)
+    return 130
+
+
+if __name__ == "__main__":
+  sys.exit(main())

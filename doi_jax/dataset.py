@@ -1,0 +1,334 @@
+"""Dataset files: loading with full validation, and atomic chunked writing.
+
+The layout is D4RL's (see the project README, "Bring your own dataset"): one HDF5 file per
+dataset, N rows = N transitions in episode order.
+
+  observations       float32 [N, D]   required
+  actions            float32 [N, A]   offline: required, values in [-1, 1]
+  next_observations  float32 [N, D]   offline: required
+  rewards            float32 [N]      optional (DOI does not use it)
+  terminals          bool    [N]      offline: required (no bootstrap from s')
+  timeouts           bool    [N]      offline: required (bootstrap; next row starts an episode)
+  infos/<name>       [N, ...]         optional extras (skill, checkpoint, is_expert, qpos, ...)
+
+File attributes: `env`, `projection` (observation indices of Π(s); absent = identity),
+`obs_names`, `format_version`, and free-form extras.
+
+A loader either returns fully validated arrays or raises `UserError` naming the file, the key
+and the problem; nothing is half-loaded. Writers go through a temporary name and rename on
+success, so a crash never leaves a valid-looking partial file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from doi_jax.errors import UserError
+from doi_jax.fileio import atomic_path
+
+FORMAT_VERSION = 1
+OFFLINE_REQUIRED = ("observations", "actions", "next_observations", "terminals", "timeouts")
+ACTION_TOLERANCE = 1e-5
+
+
+@dataclasses.dataclass(frozen=True)
+class OfflineData:
+  """The offline dataset D_O, validated (numpy, host memory)."""
+  path: str
+  observations: np.ndarray       # f32 [N, D]
+  actions: np.ndarray            # f32 [N, A]
+  next_observations: np.ndarray  # f32 [N, D]
+  terminals: np.ndarray          # bool [N]
+  timeouts: np.ndarray           # bool [N]
+  init_mask: np.ndarray          # bool [N]: row 0 and every row after a terminal or time-out
+  projection: np.ndarray         # int32 [P]: observation indices of Π(s)
+  rewards: np.ndarray | None     # f32 [N] or None
+  infos: dict[str, np.ndarray]
+  attrs: dict[str, Any]
+
+  @property
+  def num_rows(self) -> int:
+    return int(self.observations.shape[0])
+
+  @property
+  def obs_dim(self) -> int:
+    return int(self.observations.shape[1])
+
+  @property
+  def act_dim(self) -> int:
+    return int(self.actions.shape[1])
+
+  @property
+  def env_name(self) -> str | None:
+    env = self.attrs.get("env")
+    return None if env is None else str(env)
+
+
+@dataclasses.dataclass(frozen=True)
+class ExpertData:
+  """The expert dataset D_E: states only (validated against the offline file)."""
+  path: str
+  observations: np.ndarray  # f32 [M, D]
+  infos: dict[str, np.ndarray]
+  attrs: dict[str, Any]
+
+
+def episode_starts(terminals: np.ndarray, timeouts: np.ndarray) -> np.ndarray:
+  """bool [N]: row 0 and every row that follows a terminal or a time-out."""
+  ends = np.logical_or(terminals, timeouts)
+  starts = np.zeros_like(ends, dtype=bool)
+  if starts.size:
+    starts[0] = True
+    starts[1:] = ends[:-1]
+  return starts
+
+
+def _attr_value(v: Any) -> Any:
+  if isinstance(v, bytes):
+    return v.decode("utf-8", "replace")
+  if isinstance(v, np.ndarray):
+    if v.dtype.kind in "SO":
+      return [x.decode() if isinstance(x, bytes) else str(x) for x in v.tolist()]
+    return v.tolist()
+  if isinstance(v, np.generic):
+    return v.item()
+  return v
+
+
+def _open(path: str | os.PathLike, what: str):
+  import h5py
+  p = Path(path)
+  if not p.exists():
+    raise UserError(f"{what} file {str(p)!r} does not exist")
+  if p.is_dir():
+    raise UserError(f"{what} file {str(p)!r} is a folder, not an HDF5 file")
+  try:
+    return h5py.File(p, "r")
+  except OSError as e:
+    raise UserError(f"{what} file {str(p)!r} is not a readable HDF5 file ({e})") from None
+
+
+def _read(f, path: str, key: str, rank: int | None, kind: str) -> np.ndarray:
+  """Reads one dataset, checking rank and dtype kind ('f' float, 'b' boolean-like, 'any')."""
+  import h5py
+  if key not in f:
+    raise UserError(f"{path}: missing key {key!r}")
+  node = f[key]
+  if not isinstance(node, h5py.Dataset):
+    raise UserError(f"{path}: {key!r} is a group, expected an array")
+  arr = node[()]
+  arr = np.asarray(arr)
+  if rank is not None and arr.ndim != rank:
+    raise UserError(f"{path}: {key!r} has rank {arr.ndim} (shape {arr.shape}), expected rank {rank}")
+  if kind == "f":
+    if arr.dtype.kind not in "fiu":
+      raise UserError(f"{path}: {key!r} has dtype {arr.dtype}, expected floating point")
+    arr = arr.astype(np.float32, copy=False)
+    if not np.all(np.isfinite(arr)):
+      bad = np.argwhere(~np.isfinite(arr))[0]
+      raise UserError(f"{path}: {key!r} has non-finite values (first at index {tuple(int(i) for i in bad)})")
+  elif kind == "b":
+    if arr.dtype.kind == "b":
+      return arr
+    if arr.dtype.kind not in "fiu" or not np.all((arr == 0) | (arr == 1)):
+      raise UserError(f"{path}: {key!r} must be boolean (or 0/1), got dtype {arr.dtype}")
+    arr = arr.astype(bool)
+  return arr
+
+
+def _read_infos(f, path: str, n: int) -> dict[str, np.ndarray]:
+  import h5py
+  infos: dict[str, np.ndarray] = {}
+  if "infos" not in f:
+    return infos
+  group = f["infos"]
+  if not isinstance(group, h5py.Group):
+    raise UserError(f"{path}: 'infos' must be a group of arrays")
+  for name, node in group.items():
+    if not isinstance(node, h5py.Dataset):
+      continue
+    arr = np.asarray(node[()])
+    if arr.ndim == 0 or arr.shape[0] != n:
+      raise UserError(f"{path}: 'infos/{name}' has {arr.shape[0] if arr.ndim else 0} rows, expected {n} "
+                      f"(one per transition)")
+    infos[name] = arr
+  return infos
+
+
+def _projection(attrs: Mapping[str, Any], path: str, obs_dim: int) -> np.ndarray | None:
+  if "projection" not in attrs:
+    return None
+  proj = np.asarray(attrs["projection"])
+  if proj.ndim == 0:
+    proj = proj[None]
+  if proj.ndim != 1 or proj.size == 0 or proj.dtype.kind not in "iu":
+    raise UserError(f"{path}: attribute 'projection' must be a non-empty list of integer observation "
+                    f"indices, got {attrs['projection']!r}")
+  if proj.min() < 0 or proj.max() >= obs_dim:
+    raise UserError(f"{path}: attribute 'projection' has indices out of range: {proj.tolist()} "
+                    f"(observations have {obs_dim} columns)")
+  if len(set(proj.tolist())) != proj.size:
+    raise UserError(f"{path}: attribute 'projection' repeats indices: {proj.tolist()}")
+  return proj.astype(np.int32)
+
+
+def load_offline(path: str | os.PathLike) -> OfflineData:
+  """Loads and validates the offline dataset (D_O). Raises UserError on any violation."""
+  path = str(path)
+  with _open(path, "offline dataset") as f:
+    obs = _read(f, path, "observations", 2, "f")
+    n, d = obs.shape
+    if n == 0:
+      raise UserError(f"{path}: 'observations' is empty (0 rows)")
+    if d == 0:
+      raise UserError(f"{path}: 'observations' has 0 columns")
+    actions = _read(f, path, "actions", 2, "f")
+    next_obs = _read(f, path, "next_observations", 2, "f")
+    terminals = _read(f, path, "terminals", 1, "b")
+    timeouts = _read(f, path, "timeouts", 1, "b")
+    rewards = _read(f, path, "rewards", 1, "f") if "rewards" in f else None
+    for key, arr in (("actions", actions), ("next_observations", next_obs), ("terminals", terminals),
+                     ("timeouts", timeouts), ("rewards", rewards)):
+      if arr is not None and arr.shape[0] != n:
+        raise UserError(f"{path}: ragged lengths: {key!r} has {arr.shape[0]} rows, 'observations' has {n}")
+    if next_obs.shape[1] != d:
+      raise UserError(f"{path}: 'next_observations' has {next_obs.shape[1]} columns, 'observations' has {d}")
+    if actions.shape[1] == 0:
+      raise UserError(f"{path}: 'actions' has 0 columns")
+    amax = float(np.max(np.abs(actions)))
+    if amax > 1.0 + ACTION_TOLERANCE:
+      raise UserError(f"{path}: 'actions' must lie in [-1, 1] (max |a| = {amax:.4g}); rescale the actions "
+                      f"of your environment to [-1, 1] before training")
+    infos = _read_infos(f, path, n)
+    attrs = {k: _attr_value(v) for k, v in f.attrs.items()}
+  proj = _projection(attrs, path, d)
+  return OfflineData(
+      path=path, observations=obs, actions=np.clip(actions, -1.0, 1.0), next_observations=next_obs,
+      terminals=terminals, timeouts=timeouts, init_mask=episode_starts(terminals, timeouts),
+      projection=np.arange(d, dtype=np.int32) if proj is None else proj,
+      rewards=rewards, infos=infos, attrs=attrs)
+
+
+def load_expert(path: str | os.PathLike, offline: OfflineData) -> ExpertData:
+  """Loads and validates the expert dataset (D_E, states only) against the offline dataset."""
+  path = str(path)
+  with _open(path, "expert dataset") as f:
+    obs = _read(f, path, "observations", 2, "f")
+    if obs.shape[0] == 0:
+      raise UserError(f"{path}: 'observations' is empty (0 rows)")
+    if obs.shape[1] != offline.obs_dim:
+      raise UserError(f"{path}: obs_dim mismatch: 'observations' has {obs.shape[1]} columns, the offline "
+                      f"dataset {offline.path!r} has {offline.obs_dim}")
+    infos = _read_infos(f, path, obs.shape[0])
+    attrs = {k: _attr_value(v) for k, v in f.attrs.items()}
+  proj = _projection(attrs, path, obs.shape[1])
+  if proj is not None and not np.array_equal(proj, offline.projection):
+    raise UserError(f"{path}: attribute 'projection' {proj.tolist()} does not match the offline dataset's "
+                    f"{offline.projection.tolist()}")
+  return ExpertData(path=path, observations=obs, infos=infos, attrs=attrs)
+
+
+def load_pair(data_dir: str | os.PathLike) -> tuple[OfflineData, ExpertData]:
+  """Loads DIR/offline.hdf5 and DIR/expert.hdf5."""
+  d = Path(data_dir)
+  if not d.is_dir():
+    raise UserError(f"data folder {str(d)!r} does not exist (expected offline.hdf5 and expert.hdf5 in it)")
+  offline = load_offline(d / "offline.hdf5")
+  return offline, load_expert(d / "expert.hdf5", offline)
+
+
+def _encode_attr(v: Any) -> Any:
+  """HDF5 attributes hold numbers, strings and flat arrays; anything else is stored as JSON."""
+  import h5py
+  if isinstance(v, (list, tuple)) and v and all(isinstance(x, (int, np.integer)) for x in v):
+    return np.asarray(v, dtype=np.int64)
+  if isinstance(v, (list, tuple)) and v and all(isinstance(x, str) for x in v):
+    return np.asarray(v, dtype=h5py.string_dtype())
+  if isinstance(v, (dict, list, tuple)) or v is None:
+    return json.dumps(v, default=str)
+  return v
+
+
+class DatasetWriter:
+  """Writes a dataset in chunks to a temporary file; renames it into place on success.
+
+      with DatasetWriter(out / "offline.hdf5", attrs={"env": ..., "projection": [0, 1, 5]}) as w:
+        for chunk in chunks:
+          w.append({"observations": ..., "actions": ..., "infos/skill": ...})
+
+  Keys and per-row shapes are fixed by the first chunk; later chunks must match. If the block
+  raises, the temporary file is deleted and nothing appears at `path`.
+  """
+
+  def __init__(self, path: str | os.PathLike, attrs: Mapping[str, Any] | None = None,
+               chunk_rows: int = 65536):
+    self.path = Path(path)
+    self.attrs = dict(attrs or {})
+    self.attrs.setdefault("format_version", FORMAT_VERSION)
+    self.chunk_rows = chunk_rows
+    self.rows = 0
+    self._ctx = None
+    self._file = None
+    self._shapes: dict[str, tuple] = {}
+
+  def __enter__(self) -> "DatasetWriter":
+    import h5py
+    self._ctx = atomic_path(self.path)
+    tmp = self._ctx.__enter__()
+    self._file = h5py.File(tmp, "w")
+    for k, v in self.attrs.items():
+      self._file.attrs[k] = _encode_attr(v)
+    return self
+
+  def append(self, chunk: Mapping[str, Any]) -> None:
+    arrays = {k: np.asarray(v) for k, v in chunk.items()}
+    lengths = {k: a.shape[0] if a.ndim else -1 for k, a in arrays.items()}
+    if len(set(lengths.values())) != 1 or -1 in lengths.values():
+      raise ValueError(f"{self.path}: chunk has ragged lengths {lengths}")
+    n = next(iter(lengths.values()))
+    if not self._shapes:
+      for k, a in arrays.items():
+        a = _storage(k, a)
+        self._shapes[k] = a.shape[1:]
+        self._file.create_dataset(k, shape=(0,) + a.shape[1:], maxshape=(None,) + a.shape[1:],
+                                  dtype=a.dtype, chunks=(min(self.chunk_rows, max(n, 1)),) + a.shape[1:])
+    if set(arrays) != set(self._shapes):
+      raise ValueError(f"{self.path}: chunk keys {sorted(arrays)} differ from the first chunk's "
+                       f"{sorted(self._shapes)}")
+    for k, a in arrays.items():
+      a = _storage(k, a)
+      if a.shape[1:] != self._shapes[k]:
+        raise ValueError(f"{self.path}: {k!r} rows have shape {a.shape[1:]}, first chunk had {self._shapes[k]}")
+      ds = self._file[k]
+      ds.resize(self.rows + n, axis=0)
+      ds[self.rows:self.rows + n] = a
+    self.rows += n
+
+  def __exit__(self, exc_type, exc, tb) -> None:
+    self._file.close()
+    if exc_type is None and self.rows == 0:
+      exc = ValueError(f"{self.path}: nothing was written")
+      self._ctx.__exit__(type(exc), exc, None)
+      raise exc
+    self._ctx.__exit__(exc_type, exc, tb)
+
+
+def _storage(key: str, a: np.ndarray) -> np.ndarray:
+  if key in ("terminals", "timeouts") or a.dtype == bool:
+    return a.astype(bool)
+  if a.dtype.kind == "f":
+    return a.astype(np.float32)
+  return a
+
+
+def write_dataset(path: str | os.PathLike, arrays: Mapping[str, Any],
+                  attrs: Mapping[str, Any] | None = None) -> None:
+  """Writes a whole dataset at once (atomically)."""
+  with DatasetWriter(path, attrs) as w:
+    w.append(arrays)

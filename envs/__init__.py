@@ -1,0 +1,1 @@
+"""MJX environments in the `brax.envs.base.Env` interface."""
