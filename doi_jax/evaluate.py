@@ -1,0 +1,894 @@
+"""`doi eval`: evaluate a trained DOI run offline (ratios) and online (Monte Carlo in MJX); write figures and a report.
+
+    doi eval --run runs/default [--data data/default] [--episodes 32] [--seeds RUN2 RUN3 | --seeds N] [--no-video]
+
+What it measures (the paper's Figs. 2–4 and the obstacle experiment):
+- Offline, from RUN/ratios.npz: the distribution of η_z over D_O per skill and ε, and the mean pairwise E_{D_O}|η_zi − η_zj|.
+- Online, when the run's dataset names a simulator (dataset attr `env`): every (ε, skill) policy and the SMODICE expert
+  π_E walk `--episodes` episodes with the data's domain randomisation and command, all in ONE jitted `lax.scan` rollout
+  vmapped over ε × skills × episodes. Per skill: return (also as % of the SMODICE expert and of the data's expert
+  episodes), velocity-tracking error |vx − command|, mean base height, fall rate, successor representation
+  ψ_z = E[Σ_t γ^t φ(s_t)] from the initial state; per ε: mean pairwise ‖ψ_zi − ψ_zj‖₂ and the std over skills of the
+  mean base height. Every number comes with its episode count and a 95% confidence interval.
+- Obstacle: the same policies walk at a box of each `--obstacle-heights` (env solo12_obstacle); success rates, robust skills.
+- Seeds: other training runs of the same sweep are evaluated the same way and aggregated (mean and std across runs).
+- Training dynamics from RUN/metrics.jsonl: σ(μ_z) and φ_z − ε over outer steps (Fig. 4).
+
+Writes RUN/eval.json, RUN/figures/*.png, RUN/videos/*.mp4, RUN/report.md (each atomically). Runs whose data has no
+simulator (e.g. the synthetic point mass) get the offline metrics and figures only; report.md says so.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from doi_jax import configs, metrics
+from doi_jax.errors import UserError
+from doi_jax.fileio import atomic_path, write_json
+
+SIMULATED_ENVS = ("solo12_locomotion", "solo12_obstacle")
+DEFAULT_ENV = "solo12_locomotion"
+DEFAULT_COMMAND = (1.0, 0.0, 0.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+  """Options of `doi eval` (any field: `--field value`)."""
+  run: str = ""
+  """Run folder written by `doi train` (holds config.json, ratios.npz, checkpoints/, metrics.jsonl)."""
+  data: str | None = None
+  """Dataset folder with offline.hdf5 (default: the one recorded in RUN/config.json). Needed for the data expert's
+  return and the per-behaviour η shares; evaluation goes on without it."""
+  out: str | None = None
+  """Where to write eval.json, figures/, videos/, report.md (default: RUN)."""
+  episodes: int = 32
+  """Monte Carlo episodes per policy (each ε × skill, and the SMODICE expert)."""
+  seeds: tuple[str, ...] = ()
+  """Other training runs (seeds) of the same ε sweep to aggregate with RUN: run folders, or one number N meaning
+  RUN plus the N − 1 sibling runs RUN-seed1 … RUN-seed{N−1} (also accepted: RUN_seed1 …, RUN/../seed1 …)."""
+  episode_length: int = 0
+  """Steps per episode; 0 = the env's (as the data)."""
+  gamma: float = 0.99
+  """Discount of the successor representation ψ_z (SMODICE default)."""
+  obstacle_heights: tuple[float, ...] = (0.3, 0.6)
+  """Box heights (m) of the obstacle experiment."""
+  obstacle_episodes: int = 0
+  """Episodes per policy and box height; 0 = `episodes`."""
+  no_obstacle: bool = False
+  """Skip the obstacle experiment."""
+  robust_threshold: float = 0.5
+  """A skill counts as robust at a box height when its success rate is at least this."""
+  no_video: bool = False
+  """Skip rendering videos."""
+  video_steps: int = 150
+  """Frames per video (50 fps: 150 = 3 s)."""
+  video_epsilons: str = "max"
+  """Which ε get per-skill videos: "max" (the most diverse), "all", or comma-separated ε values."""
+  video_format: str = "mp4"
+  """mp4 or gif."""
+  render_height: int = 240
+  """Video frame height (px)."""
+  render_width: int = 320
+  """Video frame width (px)."""
+  bootstrap: int = 200
+  """Bootstrap resamples for the CIs of the across-skill statistics (SR distance, base-height std)."""
+  seed: int = 0
+  """PRNG seed of the rollouts (resets, domain randomisation, noise)."""
+
+
+BOOL_FLAGS = ("--no-video", "--no_video", "--no-obstacle", "--no_obstacle")
+
+
+def _flags_to_values(argv: list[str]) -> list[str]:
+  """Lets boolean options be given as bare flags (`--no-video`) as well as `--no-video True`."""
+  out = []
+  for i, a in enumerate(argv):
+    out.append(a)
+    if a in BOOL_FLAGS and (i + 1 == len(argv) or argv[i + 1] not in ("True", "False", "true", "false")):
+      out.append("True")
+  return out
+
+
+def parse(argv: list[str]) -> EvalConfig:
+  cfg = configs.override(EvalConfig(), _flags_to_values(list(argv)), prog="doi eval",
+                         description="Evaluate a trained DOI run: offline ratio metrics, MJX Monte Carlo, obstacle "
+                                     "test, figures, videos, report.md.")
+  if not cfg.run:
+    raise UserError("--run is required: the folder written by `doi train`")
+  if cfg.episodes < 1:
+    raise UserError(f"--episodes must be at least 1, got {cfg.episodes}")
+  if cfg.video_format not in ("mp4", "gif"):
+    raise UserError(f"--video-format must be mp4 or gif, got {cfg.video_format!r}")
+  return cfg
+
+
+# ---------------------------------------------------------------------------------------------
+# Inputs
+
+
+def _check_run_dir(run: str | os.PathLike) -> Path:
+  run = Path(run)
+  if not run.is_dir():
+    raise UserError(f"run folder {str(run)!r} does not exist (expected the --out folder of `doi train`)")
+  if not (run / "ratios.npz").is_file():
+    raise UserError(f"{run / 'ratios.npz'}: missing — this run has not finished training "
+                    f"(`doi train` writes ratios.npz at the end)")
+  return run
+
+
+def load_ratios(run: Path) -> dict[str, np.ndarray]:
+  """RUN/ratios.npz, validated: `epsilon [E]`, `eta_expert [N]`, `eta [E, Z, N]`."""
+  path = run / "ratios.npz"
+  try:
+    with np.load(path) as f:
+      r = {k: np.asarray(f[k]) for k in f.files}
+  except Exception as e:  # corrupt/truncated zip
+    raise UserError(f"{path}: cannot be read ({e})") from e
+  for k in ("epsilon", "eta_expert", "eta"):
+    if k not in r:
+      raise UserError(f"{path}: missing array {k!r} (has {sorted(r)})")
+  eps, eta, eta_e = r["epsilon"].astype(np.float64), r["eta"], r["eta_expert"]
+  if eps.ndim != 1 or eta.ndim != 3 or eta_e.ndim != 1:
+    raise UserError(f"{path}: expected epsilon [E], eta [E, Z, N], eta_expert [N]; got {eps.shape}, {eta.shape}, "
+                    f"{eta_e.shape}")
+  if eta.shape[0] != eps.shape[0] or eta.shape[2] != eta_e.shape[0]:
+    raise UserError(f"{path}: shapes disagree: epsilon {eps.shape}, eta {eta.shape}, eta_expert {eta_e.shape}")
+  if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(eta_e))):
+    raise UserError(f"{path}: eta / eta_expert contain non-finite values")
+  return {"epsilon": eps, "eta": eta, "eta_expert": eta_e}
+
+
+def read_config(run: Path) -> dict:
+  path = run / "config.json"
+  if not path.is_file():
+    return {}
+  try:
+    return json.loads(path.read_text())
+  except json.JSONDecodeError as e:
+    raise UserError(f"{path}: not valid JSON ({e})") from e
+
+
+def _find(d: Any, keys: tuple[str, ...]) -> Any:
+  """First value of any of `keys` in a nested dict (config.json layouts vary by section)."""
+  if isinstance(d, dict):
+    for k in keys:
+      if k in d and d[k] not in (None, ""):
+        return d[k]
+    for v in d.values():
+      found = _find(v, keys)
+      if found is not None:
+        return found
+  return None
+
+
+def read_training_log(run: Path) -> list[dict]:
+  """RUN/metrics.jsonl records that carry σ(μ) and φ (a torn last line from a killed run is skipped)."""
+  path = run / "metrics.jsonl"
+  if not path.is_file():
+    return []
+  out = []
+  for line in path.read_text().splitlines():
+    try:
+      rec = json.loads(line)
+    except json.JSONDecodeError:
+      continue
+    if "sigma_mu" in rec and "phi_kl" in rec and "outer_step" in rec:
+      out.append(rec)
+  return out
+
+
+def fixed_sigma(config: dict) -> float | None:
+  """σ(μ_z) of a fixed-multiplier run (Supplementary D), or None for the adaptive DOI."""
+  v = _find(config, ("fixed_sigma", "sigma_fixed", "fixed_sigma_mu"))
+  if isinstance(v, (int, float)):
+    return float(v)
+  if isinstance(v, (list, tuple)) and v and all(isinstance(x, (int, float)) for x in v):
+    return float(np.mean(v))
+  return None
+
+
+def resolve_seed_runs(run: Path, seeds: tuple[str, ...]) -> list[Path]:
+  """The other training runs to aggregate with `run` (see EvalConfig.seeds)."""
+  if not seeds:
+    return []
+  if len(seeds) == 1 and seeds[0].isdigit():
+    n = int(seeds[0])
+    if n < 1:
+      raise UserError(f"--seeds {n}: need at least 1")
+    out = []
+    for k in range(1, n):
+      cands = [Path(f"{run}-seed{k}"), Path(f"{run}_seed{k}"), run.parent / f"seed{k}"]
+      hit = next((c for c in cands if c.is_dir()), None)
+      if hit is None:
+        raise UserError(f"--seeds {n}: no run folder for seed {k}; looked for " + ", ".join(map(str, cands)))
+      out.append(hit)
+    return out
+  return [Path(s) for s in seeds]
+
+
+def data_dir_of(cfg: EvalConfig, config: dict) -> Path | None:
+  if cfg.data:
+    d = Path(cfg.data)
+    if not (d / "offline.hdf5").is_file():
+      raise UserError(f"--data {cfg.data}: no offline.hdf5 in that folder")
+    return d
+  v = _find(config, ("data", "data_dir", "dataset"))
+  if isinstance(v, str) and (Path(v) / "offline.hdf5").is_file():
+    return Path(v)
+  return None
+
+
+def env_settings(offline, data_dir: Path | None) -> dict:
+  """The env config overrides that reproduce the data: the collector's recorded env config, else the paper's
+  fixed forward command (1, 0, 0) m/s with the env's default domain randomisation."""
+  rec = None
+  if offline is not None:
+    for key in ("env_config", "env_cfg"):
+      if key in offline.attrs:
+        rec = offline.attrs[key]
+        rec = json.loads(rec) if isinstance(rec, (str, bytes)) else rec
+        break
+  if rec is None and data_dir is not None and (data_dir / "collect.json").is_file():
+    try:
+      c = json.loads((data_dir / "collect.json").read_text())
+      rec = c.get("env") if isinstance(c.get("env"), dict) else _find(c, ("env_config",))
+    except json.JSONDecodeError:
+      rec = None
+  out: dict[str, Any] = {}
+  try:
+    from envs.solo12 import LocomotionConfig
+    fields = {f.name for f in dataclasses.fields(LocomotionConfig)}
+  except Exception:  # env not importable: only the command
+    fields = {"fixed_command"}
+  if isinstance(rec, dict):
+    for k, v in rec.items():
+      if k in fields and k != "obstacle_height":
+        out[k] = tuple(v) if isinstance(v, list) else v
+  for k, v in list(out.items()):
+    if isinstance(v, tuple) and v and isinstance(v[0], list):
+      out[k] = tuple(tuple(x) for x in v)
+  if out.get("fixed_command") is None:
+    out["fixed_command"] = DEFAULT_COMMAND
+  return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Offline metrics
+
+
+def offline_metrics(ratios: dict[str, np.ndarray], offline=None) -> dict:
+  """η summaries per (ε, skill), the expert's, the pairwise ℓ1 per ε, and (when the data labels its behaviours in
+  infos/skill) the share of each skill's ratio mass on each data behaviour."""
+  eta, eps = ratios["eta"], ratios["epsilon"]
+  out = {
+      "epsilon": eps.tolist(),
+      "num_rows": int(eta.shape[2]),
+      "l1_pairwise": metrics.pairwise_l1_per_epsilon(eta).tolist(),
+      "eta_per_skill": [[metrics.quantiles(eta[e, z]) for z in range(eta.shape[1])] for e in range(eta.shape[0])],
+      "eta_expert": metrics.quantiles(ratios["eta_expert"]),
+      "behaviour_share": None,
+  }
+  if offline is not None and offline.num_rows == eta.shape[2]:
+    for key in ("skill", "checkpoint"):
+      if key in offline.infos and offline.infos[key].ndim == 1:
+        lab = np.asarray(offline.infos[key]).astype(np.int64)
+        labels = np.unique(lab)
+        share = np.stack([eta[:, :, lab == b].sum(axis=2) for b in labels], axis=-1) / eta.shape[2]
+        out["behaviour_share"] = {"by": f"infos/{key}", "labels": labels.tolist(), "share": share.tolist()}
+        break
+  return out
+
+
+def data_expert_return(offline) -> dict | None:
+  """Mean undiscounted return of the data's expert episodes (rows with infos/is_expert), with its CI."""
+  if offline is None or offline.rewards is None or "is_expert" not in offline.infos:
+    return None
+  rets = metrics.episode_returns(offline.rewards, offline.init_mask)
+  is_exp = np.asarray(offline.infos["is_expert"]).astype(bool)[offline.init_mask]
+  if is_exp.shape[0] != rets.shape[0] or not is_exp.any():
+    return None
+  return metrics.mean_ci95(rets[is_exp])
+
+
+# ---------------------------------------------------------------------------------------------
+# Online: Monte Carlo in MJX
+
+
+def make_rollout(env, act_fn: Callable, num_policies: int, episodes: int, num_steps: int, gamma: float):
+  """One jitted `key -> summaries` that runs `num_policies × episodes` episodes of `num_steps` in one `lax.scan`.
+
+  `act_fn(obs [D], policy_id i32[]) -> action [A]` picks the policy by id. The env has no auto-reset: an episode
+  that is done is frozen (its state stops changing), and every statistic is masked by `alive` from then on.
+  Returns per-episode arrays `[P, B, ...]`: return, length, vel_err, base_height, fell, success, psi `[P, B, F]`,
+  and qpos `[P, T, nq]` of episode 0 of each policy (for the videos).
+  """
+  import jax
+  import jax.numpy as jnp
+
+  p_count, b_count = num_policies, episodes
+
+  def rollout(key):
+    keys = jax.random.split(key, p_count * b_count)
+    pid = jnp.repeat(jnp.arange(p_count, dtype=jnp.int32), b_count)
+    state = jax.vmap(env.reset)(keys)
+
+    def step(state, _):
+      action = jax.vmap(act_fn)(state.obs, pid)
+      nxt = jax.vmap(env.step)(state, action)
+      finished = state.done > 0
+      # Freeze finished episodes: the env keeps stepping a fallen robot (no auto-reset), which could go non-finite.
+      nxt = jax.tree.map(lambda n, o: jnp.where(finished.reshape(finished.shape + (1,) * (n.ndim - 1)), o, n),
+                         nxt, state)
+      rec = {
+          "phi": state.info["phi"],
+          "done": nxt.done,
+          "reward": nxt.reward,
+          "fell": nxt.done * (1.0 - nxt.info["truncation"]),
+          "vel_err": jnp.abs(nxt.info["projection"][:, 0] - nxt.info["command"][:, 0]),
+          "base_height": nxt.info["base_height"],
+          "success": nxt.info["obstacle_success"],
+          "qpos": state.info["qpos"].reshape(p_count, b_count, -1)[:, 0],
+      }
+      return nxt, rec
+
+    _, tr = jax.lax.scan(step, state, None, length=num_steps)
+    alive = metrics.alive_mask(tr["done"])  # [T, PB]
+    out = {
+        "return": jnp.sum(alive * tr["reward"], axis=0),
+        "length": jnp.sum(alive, axis=0),
+        "vel_err": metrics.masked_time_mean(tr["vel_err"], alive),
+        "base_height": metrics.masked_time_mean(tr["base_height"], alive),
+        "fell": (jnp.sum(alive * tr["fell"], axis=0) > 0).astype(jnp.float32),
+        "success": jnp.max(alive * tr["success"], axis=0),
+        "psi": metrics.successor_representation(tr["phi"], tr["done"], gamma),
+    }
+    out = {k: v.reshape((p_count, b_count) + v.shape[1:]) for k, v in out.items()}
+    out["qpos"] = jnp.swapaxes(tr["qpos"], 0, 1)
+    return out
+
+  return jax.jit(rollout)
+
+
+def policy_table(trained) -> tuple[Callable, int]:
+  """`act_fn(obs, policy_id)` over all DOI (ε, skill) policies (id = e·Z + z) plus the SMODICE expert (id E·Z)."""
+  import jax.numpy as jnp
+  e_count, z_count = len(trained.epsilons), int(trained.num_skills)
+  expert_id = e_count * z_count
+
+  def act(obs, pid):
+    e = jnp.minimum(pid // z_count, e_count - 1)
+    z = pid % z_count
+    a_doi = trained.policy_apply(obs, e, z)
+    a_exp = trained.expert_apply(obs)
+    return jnp.where(pid == expert_id, a_exp, a_doi)
+
+  return act, expert_id + 1
+
+
+def make_env(name: str, settings: dict, episode_length: int, obstacle_height: float | None = None):
+  import envs
+  kw = dict(settings)
+  if episode_length:
+    kw["episode_length"] = episode_length
+  if obstacle_height is not None:
+    kw["obstacle_height"] = float(obstacle_height)
+  try:
+    return envs.make(name, **kw)
+  except UserError:
+    raise
+  except Exception as e:
+    raise UserError(f"cannot make env {name!r} with {kw}: {type(e).__name__}: {e}") from e
+
+
+def summarise_online(res: dict, e_count: int, z_count: int, data_expert: dict | None, bootstrap: int,
+                     seed: int) -> dict:
+  """Per-skill statistics with 95% CIs from the rollout's per-episode arrays (host side)."""
+  res = {k: np.asarray(v) for k, v in res.items()}
+  ex = e_count * z_count
+
+  def stats_of(p: int) -> dict:
+    return {"return": metrics.mean_ci95(res["return"][p]),
+            "episode_length": metrics.mean_ci95(res["length"][p]),
+            "vel_err": metrics.mean_ci95(res["vel_err"][p]),
+            "base_height": metrics.mean_ci95(res["base_height"][p]),
+            "fall_rate": metrics.rate_ci95(res["fell"][p])}
+
+  expert = stats_of(ex)
+  exp_ret = expert["return"]["mean"]
+  data_ret = data_expert["mean"] if data_expert else None
+
+  def pct(x: dict, ref: float | None) -> dict | None:
+    if ref is None or not np.isfinite(ref) or abs(ref) < 1e-12:
+      return None
+    return {"mean": 100.0 * x["mean"] / ref, "ci95": sorted(100.0 * c / ref for c in x["ci95"]), "n": x["n"]}
+
+  skills, sr_dist, h_std, ret_pct_mean = [], [], [], []
+  for e in range(e_count):
+    row = []
+    for z in range(z_count):
+      p = e * z_count + z
+      s = stats_of(p)
+      s["return_pct_expert"] = pct(s["return"], exp_ret)
+      s["return_pct_data_expert"] = pct(s["return"], data_ret)
+      s["psi"] = res["psi"][p].mean(axis=0).tolist()
+      row.append(s)
+    skills.append(row)
+    ids = slice(e * z_count, (e + 1) * z_count)
+    sr_dist.append(metrics.bootstrap_ci95(metrics.mean_pairwise_l2, res["psi"][ids], bootstrap, seed))
+    h_std.append(metrics.bootstrap_ci95(lambda m: float(np.std(m)), res["base_height"][ids], bootstrap, seed))
+    ret_pct_mean.append(float(np.mean([r["return_pct_expert"]["mean"] if r["return_pct_expert"] else np.nan
+                                       for r in row])))
+  expert["psi"] = res["psi"][ex].mean(axis=0).tolist()
+  return {"episodes": int(res["return"].shape[1]), "expert": expert, "data_expert_return": data_expert,
+          "skills": skills, "sr_distance": sr_dist, "base_height_std": h_std, "return_pct_expert_mean": ret_pct_mean}
+
+
+def summarise_obstacle(res: dict, e_count: int, z_count: int, threshold: float) -> dict:
+  succ = np.asarray(res["success"])
+  ex = e_count * z_count
+  skills = [[metrics.rate_ci95(succ[e * z_count + z]) for z in range(z_count)] for e in range(e_count)]
+  robust = [[e, z] for e in range(e_count) for z in range(z_count) if skills[e][z]["mean"] >= threshold]
+  return {"expert": metrics.rate_ci95(succ[ex]), "skills": skills, "robust": robust,
+          "episodes": int(succ.shape[1])}
+
+
+# ---------------------------------------------------------------------------------------------
+# One run
+
+
+@dataclasses.dataclass
+class RunResult:
+  """Everything measured on one training run (JSON-ready `summary`, plus arrays for figures and videos)."""
+  path: Path
+  summary: dict
+  ratios: dict[str, np.ndarray]
+  log: list[dict]
+  qpos: np.ndarray | None = None            # [P, T, nq] of the locomotion rollout
+  obstacle_qpos: dict[float, np.ndarray] = dataclasses.field(default_factory=dict)
+
+
+def _log(msg: str) -> None:
+  print(f"[doi eval] {msg}", flush=True)
+
+
+def evaluate_run(run: Path, cfg: EvalConfig, data_dir: Path | None) -> RunResult:
+  run = _check_run_dir(run)
+  ratios = load_ratios(run)
+  config = read_config(run)
+  log = read_training_log(run)
+  e_count, z_count = ratios["eta"].shape[:2]
+
+  offline = None
+  if data_dir is not None:
+    from doi_jax.dataset import load_offline
+    offline = load_offline(data_dir / "offline.hdf5")
+    if offline.num_rows != ratios["eta"].shape[2]:
+      raise UserError(f"{run / 'ratios.npz'} has {ratios['eta'].shape[2]} rows but {offline.path} has "
+                      f"{offline.num_rows}: --data is not the dataset this run was trained on")
+
+  _log(f"{run}: offline metrics over {ratios['eta'].shape[2]} transitions, ε = {ratios['epsilon'].tolist()}, "
+       f"{z_count} skills")
+  summary: dict[str, Any] = {
+      "run": str(run), "data": None if data_dir is None else str(data_dir), "epsilon": ratios["epsilon"].tolist(),
+      "num_skills": int(z_count), "fixed_sigma": fixed_sigma(config),
+      "train_command": _find(config, ("command", "argv")),
+      "offline": offline_metrics(ratios, offline), "online": None, "obstacle": None, "notes": [],
+  }
+  if data_dir is None:
+    summary["notes"].append("no dataset folder (neither --data nor a readable RUN/config.json `data`): no data "
+                            "expert return and no per-behaviour η shares")
+
+  from doi_jax.train import load_run
+  trained = load_run(run)
+  env_name = trained.env_name or (offline.env_name if offline is not None else None)
+  summary["env"] = env_name
+  if len(trained.epsilons) != e_count or int(trained.num_skills) != z_count:
+    raise UserError(f"{run}: checkpoint has {len(trained.epsilons)} ε × {trained.num_skills} skills but ratios.npz "
+                    f"has {e_count} × {z_count}")
+  result = RunResult(path=run, summary=summary, ratios=ratios, log=log)
+
+  if env_name not in SIMULATED_ENVS:
+    summary["notes"].append(
+        f"dataset env {env_name!r} has no simulator in this project (known: {', '.join(SIMULATED_ENVS)}): offline "
+        "metrics and figures only, no Monte Carlo, obstacle test or videos")
+    return result
+
+  import jax
+  settings = env_settings(offline, data_dir)
+  env = make_env(DEFAULT_ENV if env_name == "solo12_obstacle" else env_name, settings, cfg.episode_length)
+  if env.observation_size != trained.obs_dim or env.action_size != trained.act_dim:
+    raise UserError(f"{run}: policies take {trained.obs_dim} observations / give {trained.act_dim} actions but env "
+                    f"{env_name} has {env.observation_size} / {env.action_size}")
+  num_steps = int(cfg.episode_length or getattr(getattr(env, "config", None), "episode_length", 250))
+  act, p_count = policy_table(trained)
+  summary["env_settings"] = {k: v for k, v in settings.items()}
+  summary["episode_length"] = num_steps
+  summary["gamma"] = cfg.gamma
+
+  t0 = time.time()
+  roll = make_rollout(env, act, p_count, cfg.episodes, num_steps, cfg.gamma)
+  res = jax.device_get(roll(jax.random.PRNGKey(cfg.seed)))
+  _log(f"{run}: {p_count} policies × {cfg.episodes} episodes × {num_steps} steps in {time.time() - t0:.1f} s "
+       f"(compile included)")
+  summary["online"] = summarise_online(res, e_count, z_count, data_expert_return(offline), cfg.bootstrap, cfg.seed)
+  result.qpos = np.asarray(res["qpos"])
+
+  if not cfg.no_obstacle and cfg.obstacle_heights:
+    obs_eps = cfg.obstacle_episodes or cfg.episodes
+    summary["obstacle"] = {"heights": [float(h) for h in cfg.obstacle_heights], "threshold": cfg.robust_threshold,
+                           "results": {}}
+    for h in cfg.obstacle_heights:
+      t0 = time.time()
+      env_o = make_env("solo12_obstacle", settings, cfg.episode_length, obstacle_height=h)
+      roll_o = make_rollout(env_o, act, p_count, obs_eps, num_steps, cfg.gamma)
+      res_o = jax.device_get(roll_o(jax.random.PRNGKey(cfg.seed + 1)))
+      summary["obstacle"]["results"][f"{h:g}"] = summarise_obstacle(res_o, e_count, z_count, cfg.robust_threshold)
+      result.obstacle_qpos[float(h)] = np.asarray(res_o["qpos"])
+      _log(f"{run}: obstacle {h:g} m in {time.time() - t0:.1f} s")
+  return result
+
+
+# ---------------------------------------------------------------------------------------------
+# Seeds, figures, videos, report
+
+
+SEED_KEYS = ("l1_pairwise", "sr_distance", "return_pct_expert_mean", "base_height_std")
+
+
+def per_epsilon_curves(r: RunResult) -> dict[str, np.ndarray]:
+  """The four per-ε curves of one run (Figs. 2b, 3a, 3b) as arrays [E] (absent ones omitted)."""
+  s = r.summary
+  out = {"l1_pairwise": np.asarray(s["offline"]["l1_pairwise"])}
+  if s["online"]:
+    on = s["online"]
+    out["sr_distance"] = np.asarray([x["value"] for x in on["sr_distance"]])
+    out["return_pct_expert_mean"] = np.asarray(on["return_pct_expert_mean"])
+    out["base_height_std"] = np.asarray([x["value"] for x in on["base_height_std"]])
+  return out
+
+
+def aggregate(results: list[RunResult]) -> dict:
+  eps0 = results[0].summary["epsilon"]
+  for r in results[1:]:
+    if not np.allclose(r.summary["epsilon"], eps0):
+      raise UserError(f"seed run {r.path} has ε = {r.summary['epsilon']} but {results[0].path} has {eps0}: "
+                      "seeds must share the ε sweep")
+  curves = [per_epsilon_curves(r) for r in results]
+  out = {"runs": [str(r.path) for r in results], "epsilon": eps0}
+  for k in SEED_KEYS:
+    if all(k in c for c in curves):
+      out[k] = metrics.aggregate_seeds([c[k] for c in curves])
+  return out
+
+
+def _series(agg: dict, key: str, single: list[dict] | None) -> dict:
+  """Mean ± std across seeds when there are several, else the run's own 95% CI (if any)."""
+  a = agg[key]
+  m = np.asarray(a["mean"])
+  if a["n"] > 1:
+    sd = np.asarray(a["std"])
+    return {"mean": m, "lo": m - sd, "hi": m + sd}
+  if single is not None:
+    return {"mean": m, "lo": np.asarray([x["ci95"][0] for x in single]),
+            "hi": np.asarray([x["ci95"][1] for x in single])}
+  return {"mean": m}
+
+
+def make_figures(main: RunResult, agg: dict, fig_dir: Path) -> dict[str, str]:
+  """Writes the figures; returns name → file name (relative to fig_dir)."""
+  from doi_jax import figures
+  eps = np.asarray(main.summary["epsilon"])
+  e_count = len(eps)
+  fixed = main.summary.get("fixed_sigma")
+  tag = f" (fixed σ(μ) = {fixed:g})" if fixed is not None else ""
+  seeds_note = f", mean ± std over {agg['l1_pairwise']['n']} seeds" if agg["l1_pairwise"]["n"] > 1 else ""
+  made: dict[str, str] = {}
+
+  lo_i, hi_i = int(np.argmin(eps)), int(np.argmax(eps))
+  panels = {figures.eps_label(eps[lo_i]): main.ratios["eta"][lo_i]}
+  if hi_i != lo_i:
+    panels[figures.eps_label(eps[hi_i])] = main.ratios["eta"][hi_i]
+  figures.eta_distributions(fig_dir / "fig2a_eta_distributions.png", panels, main.ratios["eta_expert"])
+  made["fig2a"] = "fig2a_eta_distributions.png"
+
+  l1_label = "DOI" + tag + seeds_note
+  figures.versus_epsilon(fig_dir / "fig2b_l1_distance.png", eps, {l1_label: _series(agg, "l1_pairwise", None)},
+                         "mean over skill pairs of E_{D_O}|η_zi − η_zj|",
+                         "Offline diversity: ℓ1 distance between skills' ratios")
+  made["fig2b"] = "fig2b_l1_distance.png"
+
+  on = main.summary["online"]
+  if on is not None:
+    figures.versus_epsilon(fig_dir / "fig3a_sr_distance.png", eps,
+                           {"DOI" + tag + (seeds_note or ", 95% bootstrap CI"):
+                            _series(agg, "sr_distance", on["sr_distance"])},
+                           "mean over skill pairs of ‖ψ_zi − ψ_zj‖₂",
+                           "Online diversity: distance between successor representations ψ_z (MJX)")
+    made["fig3a"] = "fig3a_sr_distance.png"
+    ret = np.asarray([[s["return_pct_expert"]["mean"] if s["return_pct_expert"] else np.nan for s in row]
+                      for row in on["skills"]])
+    spread = np.asarray(agg["return_pct_expert_mean"]["std"]) if agg["return_pct_expert_mean"]["n"] > 1 else None
+    figures.return_and_height_std(fig_dir / "fig3b_return_and_height_std.png", eps, ret,
+                                  _series(agg, "base_height_std", on["base_height_std"]), spread, title_suffix=tag)
+    made["fig3b"] = "fig3b_return_and_height_std.png"
+    if fixed is not None:
+      # Supplementary D: the same plots for the fixed-multiplier variant.
+      figures.versus_epsilon(fig_dir / "figS1_fixed_sigma_diversity.png", eps,
+                             {"ℓ1 of η (offline)": _series(agg, "l1_pairwise", None),
+                              "‖ψ_zi − ψ_zj‖₂ (online)": _series(agg, "sr_distance", on["sr_distance"])},
+                             "mean pairwise distance", f"Diversity with fixed σ(μ_z) = {fixed:g}")
+      figures.return_and_height_std(fig_dir / "figS2_fixed_sigma_return.png", eps, ret,
+                                    _series(agg, "base_height_std", on["base_height_std"]), spread,
+                                    title_suffix=tag)
+      made["figS1"], made["figS2"] = "figS1_fixed_sigma_diversity.png", "figS2_fixed_sigma_return.png"
+  elif fixed is not None:
+    figures.versus_epsilon(fig_dir / "figS1_fixed_sigma_diversity.png", eps,
+                           {"ℓ1 of η (offline)": _series(agg, "l1_pairwise", None)},
+                           "mean pairwise distance", f"Diversity with fixed σ(μ_z) = {fixed:g}")
+    made["figS1"] = "figS1_fixed_sigma_diversity.png"
+
+  if main.log:
+    steps = np.asarray([r["outer_step"] for r in main.log])
+    sig = np.asarray([r["sigma_mu"] for r in main.log], np.float64)
+    phi = np.asarray([r["phi_kl"] for r in main.log], np.float64)
+    if sig.ndim == 3 and sig.shape[1] == e_count:
+      figures.over_training(fig_dir / "fig4a_sigma_mu.png", steps, sig, eps, "σ(μ_z) (weight on imitation)",
+                            "Lagrange multipliers σ(μ_z) over training" + tag, hline=1.0)
+      made["fig4a"] = "fig4a_sigma_mu.png"
+    if phi.ndim == 3 and phi.shape[1] == e_count:
+      figures.over_training(fig_dir / "fig4b_phi_minus_eps.png", steps, phi - eps[None, :, None], eps,
+                            "φ_z − ε (KL to expert minus bound)",
+                            "Constraint slack φ_z − ε over training (> 0: violated)" + tag, hline=0.0)
+      made["fig4b"] = "fig4b_phi_minus_eps.png"
+
+  obst = main.summary["obstacle"]
+  if obst:
+    header, rows = obstacle_rows(main.summary)
+    figures.table(fig_dir / "obstacle_table.png", header, rows, "Obstacle: success rate (episodes passing the box)")
+    made["obstacle"] = "obstacle_table.png"
+  return made
+
+
+def obstacle_rows(summary: dict) -> tuple[list[str], list[list[str]]]:
+  obst = summary["obstacle"]
+  hs = list(obst["results"])
+  header = ["policy"] + [f"box {h} m" for h in hs]
+  fmt = lambda r: f"{100 * r['mean']:.0f}% [{100 * r['ci95'][0]:.0f}, {100 * r['ci95'][1]:.0f}]"
+  rows = [["SMODICE expert"] + [fmt(obst["results"][h]["expert"]) for h in hs]]
+  for e, ev in enumerate(summary["epsilon"]):
+    for z in range(summary["num_skills"]):
+      rows.append([f"ε={ev:g} skill {z}"] + [fmt(obst["results"][h]["skills"][e][z]) for h in hs])
+  return header, rows
+
+
+def video_eps_indices(spec: str, eps: np.ndarray) -> list[int]:
+  if spec == "max":
+    return [int(np.argmax(eps))]
+  if spec == "all":
+    return list(range(len(eps)))
+  try:
+    want = [float(x) for x in spec.split(",") if x.strip()]
+  except ValueError as e:
+    raise UserError(f"--video-epsilons {spec!r}: expected max, all or comma-separated numbers") from e
+  out = []
+  for w in want:
+    hit = np.flatnonzero(np.isclose(eps, w))
+    if not hit.size:
+      raise UserError(f"--video-epsilons: ε = {w:g} is not in this run's sweep {eps.tolist()}")
+    out.append(int(hit[0]))
+  return out
+
+
+def make_videos(main: RunResult, cfg: EvalConfig, vid_dir: Path) -> list[str]:
+  """Per-skill clips for the chosen ε, the SMODICE expert, a strip tiling them; an obstacle strip per height."""
+  from doi_jax import video
+  eps = np.asarray(main.summary["epsilon"])
+  z_count = main.summary["num_skills"]
+  ex = len(eps) * z_count
+  steps = min(cfg.video_steps, main.qpos.shape[1])
+  ext = cfg.video_format
+  made = []
+
+  def clips_for(qpos, ids, names, obstacle_height=None):
+    raw = video.render_clips(qpos[ids, :steps], cfg.render_height, cfg.render_width, obstacle_height)
+    return [video.label(c, n) for c, n in zip(raw, names)]
+
+  exp_clip = clips_for(main.qpos, [ex], ["SMODICE expert"])[0]
+  video.write_video(vid_dir / f"expert.{ext}", exp_clip)
+  made.append(f"expert.{ext}")
+  for e in video_eps_indices(cfg.video_epsilons, eps):
+    ids = [e * z_count + z for z in range(z_count)]
+    names = [f"eps={eps[e]:g} skill {z}" for z in range(z_count)]
+    clips = clips_for(main.qpos, ids, names)
+    for z, c in enumerate(clips):
+      name = f"eps{eps[e]:g}_skill{z}.{ext}"
+      video.write_video(vid_dir / name, c)
+      made.append(name)
+    name = f"eps{eps[e]:g}_all_skills.{ext}"
+    video.write_video(vid_dir / name, video.tile([exp_clip] + clips))
+    made.append(name)
+  e_max = int(np.argmax(eps))
+  for h, qpos in main.obstacle_qpos.items():
+    ids = [ex] + [e_max * z_count + z for z in range(z_count)]
+    names = ["SMODICE expert"] + [f"eps={eps[e_max]:g} skill {z}" for z in range(z_count)]
+    name = f"obstacle{h:g}_all_skills.{ext}"
+    video.write_video(vid_dir / name, video.tile(clips_for(qpos, ids, names, obstacle_height=h)))
+    made.append(name)
+  return made
+
+
+def _ci(x: dict | None, scale: float = 1.0, digits: int = 2) -> str:
+  if not x:
+    return "–"
+  m = x.get("mean", x.get("value"))
+  lo, hi = x["ci95"]
+  return f"{scale * m:.{digits}f} [{scale * lo:.{digits}f}, {scale * hi:.{digits}f}]"
+
+
+def write_report(path: Path, main: RunResult, agg: dict, figs: dict[str, str], videos: list[str], argv: list[str],
+                 out_dir: Path) -> None:
+  s = main.summary
+  eps = s["epsilon"]
+  rel = lambda p: os.path.relpath(p, out_dir)
+  L = [f"# Evaluation of `{s['run']}`", ""]
+  L += [f"- ε sweep: {', '.join(f'{e:g}' for e in eps)}; {s['num_skills']} skills; "
+        f"{s['offline']['num_rows']} offline transitions; dataset env: `{s.get('env')}`"]
+  if s.get("fixed_sigma") is not None:
+    L.append(f"- variant: fixed σ(μ_z) = {s['fixed_sigma']:g} (Supplementary D)")
+  if s["online"]:
+    on = s["online"]
+    L.append(f"- Monte Carlo in MJX: {on['episodes']} episodes × {s['episode_length']} steps per policy, "
+             f"γ = {s['gamma']}, env settings {s['env_settings']}")
+  else:
+    L.append("- **No simulation**: " + "; ".join(n for n in s["notes"] if "simulator" in n) if any(
+        "simulator" in n for n in s["notes"]) else "- No simulation.")
+  if agg["l1_pairwise"]["n"] > 1:
+    L.append(f"- seeds aggregated (mean ± std): {', '.join(f'`{r}`' for r in agg['runs'])}")
+  for n in s["notes"]:
+    if "simulator" not in n:
+      L.append(f"- note: {n}")
+  L += ["", "## Commands", "", "```"]
+  tc = s.get("train_command")
+  if tc:
+    L.append(tc if isinstance(tc, str) else "doi train " + " ".join(shlex.quote(str(a)) for a in tc))
+  L.append("doi eval " + " ".join(shlex.quote(a) for a in argv))
+  L += ["```", "", "## Offline diversity (ratios η_z over D_O)", "",
+        "| ε | mean pairwise E\\|η_zi − η_zj\\| | " + " | ".join(f"median η, skill {z}" for z in
+                                                               range(s["num_skills"])) + " |",
+        "|---|---|" + "---|" * s["num_skills"]]
+  for e, ev in enumerate(eps):
+    l1 = agg["l1_pairwise"]
+    l1s = f"{l1['mean'][e]:.3f}" + (f" ± {l1['std'][e]:.3f}" if l1["n"] > 1 else "")
+    L.append(f"| {ev:g} | {l1s} | " + " | ".join(f"{q['q50']:.3g}" for q in s["offline"]["eta_per_skill"][e]) + " |")
+  bs = s["offline"].get("behaviour_share")
+  if bs:
+    L += ["", f"Share of each skill's ratio mass on the data's behaviours ({bs['by']}; rows sum to 1):", "",
+          "| ε | skill | " + " | ".join(f"{bs['by'].split('/')[1]} {b}" for b in bs["labels"]) + " |",
+          "|---|---|" + "---|" * len(bs["labels"])]
+    for e, ev in enumerate(eps):
+      for z in range(s["num_skills"]):
+        L.append(f"| {ev:g} | {z} | " + " | ".join(f"{v:.2f}" for v in bs["share"][e][z]) + " |")
+  for key, cap in (("fig2a", "Fig. 2a — η_z distributions per skill"), ("fig2b", "Fig. 2b — ℓ1 distance vs ε")):
+    if key in figs:
+      L += ["", f"![{cap}](figures/{figs[key]})"]
+
+  if s["online"]:
+    on = s["online"]
+    ex = on["expert"]
+    L += ["", "## Online (Monte Carlo in MJX; 95% CIs in brackets)", "",
+          f"SMODICE expert: return {_ci(ex['return'])}, |vx − command| {_ci(ex['vel_err'], digits=3)} m/s, base height "
+          f"{_ci(ex['base_height'], digits=3)} m, fall rate {_ci(ex['fall_rate'], 100, 0)} %."]
+    if on["data_expert_return"]:
+      L.append(f"Data expert (infos/is_expert episodes of D_O): return {_ci(on['data_expert_return'])} "
+               f"({on['data_expert_return']['n']} episodes).")
+    L += ["", "| ε | skill | return | % SMODICE expert | % data expert | \\|vx − cmd\\| (m/s) | base height (m) | "
+          "fall rate (%) |", "|---|---|---|---|---|---|---|---|"]
+    for e, ev in enumerate(eps):
+      for z, r in enumerate(on["skills"][e]):
+        L.append(f"| {ev:g} | {z} | {_ci(r['return'])} | {_ci(r['return_pct_expert'], digits=0)} | "
+                 f"{_ci(r['return_pct_data_expert'], digits=0)} | {_ci(r['vel_err'], digits=3)} | "
+                 f"{_ci(r['base_height'], digits=3)} | {_ci(r['fall_rate'], 100, 0)} |")
+    L += ["", "| ε | mean pairwise ‖ψ_zi − ψ_zj‖₂ | std over skills of base height (m) | mean return % expert |",
+          "|---|---|---|---|"]
+    for e, ev in enumerate(eps):
+      L.append(f"| {ev:g} | {_ci(on['sr_distance'][e], digits=3)} | {_ci(on['base_height_std'][e], digits=4)} | "
+               f"{on['return_pct_expert_mean'][e]:.0f} |")
+    for key, cap in (("fig3a", "Fig. 3a — SR distance vs ε"), ("fig3b", "Fig. 3b — return % and base-height std")):
+      if key in figs:
+        L += ["", f"![{cap}](figures/{figs[key]})"]
+
+  if s["obstacle"]:
+    header, rows = obstacle_rows(s)
+    L += ["", "## Obstacle (success rate, 95% Wilson CI)", "", "| " + " | ".join(header) + " |",
+          "|" + "---|" * len(header)]
+    L += ["| " + " | ".join(r) + " |" for r in rows]
+    for h, res in s["obstacle"]["results"].items():
+      rb = ", ".join(f"ε={eps[e]:g} skill {z}" for e, z in res["robust"]) or "none"
+      L.append(f"\nRobust at {h} m (success ≥ {100 * s['obstacle']['threshold']:.0f}%): {rb}; SMODICE expert "
+               f"{100 * res['expert']['mean']:.0f}%.")
+    if "obstacle" in figs:
+      L += ["", f"![Obstacle table](figures/{figs['obstacle']})"]
+
+  L += ["", "## Training dynamics"]
+  if "fig4a" in figs or "fig4b" in figs:
+    for key, cap in (("fig4a", "Fig. 4a — σ(μ_z) over training"), ("fig4b", "Fig. 4b — φ_z − ε over training")):
+      if key in figs:
+        L += ["", f"![{cap}](figures/{figs[key]})"]
+  else:
+    L += ["", "RUN/metrics.jsonl has no σ(μ)/φ records: no Fig. 4."]
+  for key in ("figS1", "figS2"):
+    if key in figs:
+      L += ["", f"![{key}](figures/{figs[key]})"]
+  if videos:
+    L += ["", "## Videos", ""] + [f"- [{v}](videos/{v})" for v in videos]
+  L += ["", f"Numbers: [eval.json]({rel(out_dir / 'eval.json')})", ""]
+  with atomic_path(path, suffix=".md") as tmp:
+    tmp.write_text("\n".join(L))
+
+
+def _set_gl_backend() -> None:
+  """MuJoCo picks its GL backend when it is imported: egl with a GPU, osmesa (software) without."""
+  if "MUJOCO_GL" in os.environ:
+    return
+  try:
+    import jax
+    gpu = jax.default_backend() == "gpu"
+  except Exception:
+    gpu = False
+  os.environ["MUJOCO_GL"] = "egl" if gpu else "osmesa"
+  os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+
+
+def main(argv: list[str] | None = None) -> int:
+  argv = list(sys.argv[1:] if argv is None else argv)
+  cfg = parse(argv)
+  run = _check_run_dir(cfg.run)
+  out_dir = Path(cfg.out) if cfg.out else run
+  _set_gl_backend()
+  config = read_config(run)
+  data_dir = data_dir_of(cfg, config)
+  seed_runs = resolve_seed_runs(run, cfg.seeds)
+  for s in seed_runs:
+    _check_run_dir(s)
+
+  main_res = evaluate_run(run, cfg, data_dir)
+  results = [main_res]
+  for s in seed_runs:
+    s_cfg = read_config(s)
+    s_data = Path(cfg.data) if cfg.data else data_dir_of(dataclasses.replace(cfg, data=None), s_cfg) or data_dir
+    results.append(evaluate_run(s, dataclasses.replace(cfg, no_video=True), s_data))
+  agg = aggregate(results)
+
+  fig_dir = out_dir / "figures"
+  figs = make_figures(main_res, agg, fig_dir)
+  videos: list[str] = []
+  if not cfg.no_video and main_res.qpos is not None:
+    t0 = time.time()
+    videos = make_videos(main_res, cfg, out_dir / "videos")
+    _log(f"{len(videos)} videos in {time.time() - t0:.1f} s")
+  elif main_res.qpos is None:
+    main_res.summary["notes"].append("no videos: nothing was simulated")
+
+  report = {
+      **main_res.summary,
+      "seeds": {"runs": [r.summary for r in results[1:]], "aggregate": agg},
+      "figures": figs, "videos": videos,
+      "eval_config": configs.to_dict(cfg), "command": "doi eval " + " ".join(shlex.quote(a) for a in argv),
+  }
+  write_json(out_dir / "eval.json", report)
+  write_report(out_dir / "report.md", main_res, agg, figs, videos, argv, out_dir)
+  _log(f"wrote {out_dir / 'eval.json'}, {len(figs)} figures, {len(videos)} videos, {out_dir / 'report.md'}")
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())

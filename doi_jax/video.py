@@ -1,0 +1,101 @@
+"""Videos of evaluation rollouts: one clip per skill and a strip that tiles all skills side by side.
+
+Frames come from `envs.solo12.render_frames` applied to the qpos that the MJX rollout recorded, so the video shows
+exactly the simulated episode that the metrics were computed on. mp4 (H.264 via imageio-ffmpeg) by default, gif
+when the path ends in `.gif`. MuJoCo's renderer needs `MUJOCO_GL` (osmesa on CPU, egl on GPU), set before mujoco is
+imported; `evaluate.main` does that.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from doi_jax.fileio import atomic_path
+
+
+def label(frames: np.ndarray, text: str) -> np.ndarray:
+  """Writes `text` in the top-left corner of every frame of `frames [T, H, W, 3]` (uint8)."""
+  from PIL import Image, ImageDraw  # pillow comes with imageio
+  out = np.empty_like(frames)
+  for t, f in enumerate(frames):
+    im = Image.fromarray(f)
+    d = ImageDraw.Draw(im)
+    x0, y0, x1, y1 = d.textbbox((4, 4), text)
+    d.rectangle((x0 - 2, y0 - 2, x1 + 2, y1 + 2), fill=(0, 0, 0))
+    d.text((4, 4), text, fill=(255, 255, 255))
+    out[t] = np.asarray(im)
+  return out
+
+
+def tile(clips: Sequence[np.ndarray], gap: int = 4) -> np.ndarray:
+  """Side-by-side strip of equally long clips `[T, H, W, 3]` each → `[T, H, n·W + (n−1)·gap, 3]` (white gaps)."""
+  if not clips:
+    raise ValueError("tile needs at least one clip")
+  t, h = clips[0].shape[:2]
+  for c in clips:
+    if c.shape[:2] != (t, h):
+      raise ValueError(f"clips differ in length or height: {c.shape} vs {clips[0].shape}")
+  parts = []
+  for i, c in enumerate(clips):
+    if i:
+      parts.append(np.full((t, h, gap, 3), 255, np.uint8))
+    parts.append(c)
+  return np.concatenate(parts, axis=2)
+
+
+def _even(frames: np.ndarray, block: int = 16) -> np.ndarray:
+  """Pads H and W up to a multiple of `block` (H.264 encoders want it; imageio would otherwise resize)."""
+  _, h, w, _ = frames.shape
+  ph, pw = (-h) % block, (-w) % block
+  if ph or pw:
+    frames = np.pad(frames, ((0, 0), (0, ph), (0, pw), (0, 0)), constant_values=255)
+  return frames
+
+
+def write_video(path: str | os.PathLike, frames: np.ndarray, fps: float = 50.0) -> Path:
+  """Writes `frames [T, H, W, 3]` uint8 as mp4 (or gif for a `.gif` path), atomically. Returns the path."""
+  import imageio.v2 as imageio
+  path = Path(path)
+  frames = np.asarray(frames)
+  if frames.ndim != 4 or frames.shape[-1] != 3 or frames.shape[0] == 0:
+    raise ValueError(f"write_video expects non-empty [T, H, W, 3] frames, got {frames.shape}")
+  frames = frames.astype(np.uint8)
+  with atomic_path(path, suffix=path.suffix) as tmp:
+    if path.suffix == ".gif":
+      imageio.mimsave(tmp, list(frames), duration=1000.0 / fps, loop=0)
+    else:
+      frames = _even(frames)
+      writer = imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7, macro_block_size=16,
+                                  pixelformat="yuv420p", ffmpeg_log_level="error")
+      try:
+        for f in frames:
+          writer.append_data(f)
+      finally:
+        writer.close()
+  return path
+
+
+def count_frames(path: str | os.PathLike) -> int:
+  """Number of frames in a video file, by decoding it (for tests and sanity checks)."""
+  import imageio.v2 as imageio
+  reader = imageio.get_reader(path)
+  try:
+    return sum(1 for _ in reader)
+  finally:
+    reader.close()
+
+
+def render_clips(qpos: np.ndarray, height: int = 240, width: int = 320, obstacle_height: float | None = None,
+                 render_fn=None) -> list[np.ndarray]:
+  """Renders `qpos [P, T, nq]` (one recorded episode per policy) → P clips `[T, H, W, 3]`.
+
+  `render_fn` defaults to `envs.solo12.render_frames` (imported lazily: importing mujoco decides the GL backend).
+  """
+  if render_fn is None:
+    from envs.solo12 import render_frames as render_fn
+  return [np.asarray(render_fn(np.asarray(q), height=height, width=width, obstacle_height=obstacle_height))
+          for q in qpos]
