@@ -1,0 +1,122 @@
+"""Hyper-parameters of a DOI run and the named configs `default` (2-core CPU) and `paper`."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+from doi_jax.errors import UserError
+
+
+@dataclasses.dataclass(frozen=True)
+class DOIConfig:
+  """Every hyper-parameter of `doi train` (override any on the command line: `--field value`)."""
+
+  seed: int = 0
+  """Seed of every random draw (initialisation, batches); the key of outer step t is fold_in(seed, t)."""
+  num_skills: int = 5
+  """|Z|, the number of skills (p(z) uniform); at least 2."""
+  epsilon: tuple[float, ...] = (0.0, 1.0, 2.0, 4.0)
+  """KL budgets ε of the constraint φ_z ≤ ε; all values train at once (jax.vmap) in one program."""
+  fixed_sigma: tuple[float, ...] = ()
+  """If given: fixed-μ variant (Supplementary D), sweeps these values of σ(μ_z) in [0, 1] instead of ε."""
+  variant: Literal["doi", "smodice-dagger"] = "doi"
+  """`doi`, or `smodice-dagger` = skill-conditioned SMODICE without discriminator (σ(μ_z) ≡ 1)."""
+  gamma: float = 0.99
+  """Discount γ (SMODICE default)."""
+  batch_size: int = 512
+  """Transitions per gradient step (also the number of initial states per Phase-1 step)."""
+  outer_steps: int = 350
+  """N_outer: outer DOI iterations (Phase 1, 2, 3 each)."""
+  grad_steps: int = 200
+  """K: gradient steps per phase and outer iteration."""
+  classifier_steps: int = 10000
+  """Pre-compute: gradient steps of the expert-vs-offline state classifier."""
+  expert_value_steps: int = 20000
+  """Pre-compute: gradient steps of Phase 1 with R_E (gives V_E and η_E)."""
+  expert_policy_steps: int = 20000
+  """Pre-compute: gradient steps of η_E-weighted BC (the SMODICE expert π_E)."""
+  value_hidden: tuple[int, ...] = (256, 256)
+  """Hidden sizes of the value nets V_z and V_E (ReLU)."""
+  policy_hidden: tuple[int, ...] = (256, 256)
+  """Hidden sizes of the tanh-Gaussian policies π(a|s,z) and π_E (ReLU)."""
+  disc_hidden: tuple[int, ...] = (256, 256)
+  """Hidden sizes of each discriminator q_i(z|Π(s)) of the ensemble (ReLU)."""
+  classifier_hidden: tuple[int, ...] = (256, 256)
+  """Hidden sizes of the state classifier c(Π(s)) (tanh, as SMODICE)."""
+  value_lr: float = 3e-4
+  """Adam learning rate of the value nets."""
+  policy_lr: float = 3e-4
+  """Adam learning rate of the policies."""
+  disc_lr: float = 3e-4
+  """Adam learning rate of the discriminators."""
+  classifier_lr: float = 3e-4
+  """Adam learning rate of the state classifier."""
+  mu_lr: float = 1e-3
+  """Adam learning rate of the Lagrange parameters μ_z (Phase 3)."""
+  mu_init: float = 0.0
+  """Initial μ_z (σ(0) = 0.5: imitation and diversity weighted equally)."""
+  mu_clip: float = 10.0
+  """|μ_z| ≤ mu_clip (σ within 4.5e-5 of 0 or 1), so μ can always come back."""
+  gp_weight: float = 10.0
+  """λ_gp of the classifier's WGAN-GP gradient penalty (SMODICE: 10)."""
+  disdain_members: int = 8
+  """M: discriminators in the DISDAIN ensemble (1 = no bonus)."""
+  disdain_scale: float = 1.0
+  """Scale of the DISDAIN bonus H[mean_i q_i] − mean_i H[q_i] added to log(|Z| q̄(z|s))."""
+  log_ratio_clip: float = 20.0
+  """|log η| ≤ this: ratios stay strictly positive and finite."""
+  checkpoint_every: int = 10
+  """Outer steps per host round trip: metrics are written and a checkpoint saved this often."""
+  keep_checkpoints: int = 2
+  """How many recent checkpoints to keep."""
+  eval_chunk: int = 65536
+  """Rows per chunk of the whole-dataset passes (ratios over D_O, φ_z, rewards)."""
+  matmul_precision: Literal["highest", "high", "default"] = "highest"
+  """jax_default_matmul_precision (`highest` avoids TF32 on GPUs, which hurts RL stability)."""
+
+  def sweep(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """(ε per sweep entry, fixed σ per entry or NaN = learned)."""
+    nan = float("nan")
+    if self.variant == "smodice-dagger":
+      return (0.0,), (1.0,)
+    if self.fixed_sigma:
+      eps = self.epsilon if len(self.epsilon) == len(self.fixed_sigma) else (nan,) * len(self.fixed_sigma)
+      return tuple(eps), tuple(self.fixed_sigma)
+    return tuple(self.epsilon), (nan,) * len(self.epsilon)
+
+  def validate(self) -> None:
+    """Raises UserError naming the first bad field."""
+    if self.num_skills < 2:
+      raise UserError(f"--num-skills {self.num_skills}: DOI needs at least 2 skills")
+    if not self.epsilon and not self.fixed_sigma and self.variant == "doi":
+      raise UserError("--epsilon: give at least one value")
+    for e in self.epsilon:
+      if not e >= 0:
+        raise UserError(f"--epsilon {e}: the KL budget ε must be >= 0")
+    for s in self.fixed_sigma:
+      if not 0.0 <= s <= 1.0:
+        raise UserError(f"--fixed-sigma {s}: σ(μ) must lie in [0, 1]")
+    for name in ("batch_size", "outer_steps", "grad_steps", "checkpoint_every", "disdain_members",
+                 "eval_chunk", "keep_checkpoints"):
+      if getattr(self, name) < 1:
+        raise UserError(f"--{name.replace('_', '-')} {getattr(self, name)}: must be >= 1")
+    for name in ("classifier_steps", "expert_value_steps", "expert_policy_steps"):
+      if getattr(self, name) < 1:
+        raise UserError(f"--{name.replace('_', '-')} {getattr(self, name)}: must be >= 1")
+    if not 0.0 < self.gamma < 1.0:
+      raise UserError(f"--gamma {self.gamma}: must lie in (0, 1)")
+
+
+PAPER = DOIConfig()
+"""The paper's scale: 350 outer × 200 gradient steps per phase, batch 512, 5 skills, 256-256 nets."""
+
+DEFAULT = dataclasses.replace(
+    PAPER,
+    batch_size=256, outer_steps=40, grad_steps=50,
+    classifier_steps=1500, expert_value_steps=2000, expert_policy_steps=1500,
+    value_hidden=(64, 64), policy_hidden=(64, 64), disc_hidden=(64, 64), classifier_hidden=(64, 64),
+    mu_lr=5e-3, checkpoint_every=10)
+"""Finishes in a few minutes on 2 CPU cores on a ~40k-row dataset (small nets, fewer steps)."""
+
+NAMED = {"default": DEFAULT, "paper": PAPER}

@@ -1,0 +1,347 @@
+"""The DOI trainer: pre-compute (SMODICE expert), the outer DOI step, and the chunked run.
+
+Everything here is pure and runs on the device:
+  precompute(key, data)                    -> ExpertState, per-step metrics
+  outer_step(state, t, sweep, log_eta_E, data) -> DOIState, metrics     (Phase 1 → 2 → 3)
+  run_chunk(states[E], sweep[E], log_eta_E, data, start) = jax.vmap over the sweep of a
+    `lax.scan` of outer steps t = start .. start + n − 1; the host calls it once per chunk to
+    write metrics and checkpoints, so the whole ε (or fixed-σ) sweep is one compiled program.
+The key of outer step t is fold_in(run_key, t): a resumed run draws the same numbers as an
+uninterrupted one. Every sweep entry uses the same keys (common random numbers).
+
+Sharding: the dataset is resident and replicated on a 1-D mesh (axis "data"); each batch's
+row indices are constrained to be split over "data", so the gathered batch, the per-row
+losses and the whole-dataset passes are data-parallel (XLA inserts the gradient all-reduce).
+The same code runs on 1 or N devices (and hosts, see doi_jax/train.py).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+
+from doi_jax.doi import classifier, dice, discriminator, lagrange, policy
+from doi_jax.doi.config import DOIConfig
+from doi_jax.doi.networks import (Classifier, DiscriminatorEnsemble, Learner, SkillValues,
+                                  TanhGaussianPolicy, init_learner)
+
+
+class Data(struct.PyTreeNode):
+  """The dataset on the device (observations standardised with D_O's statistics)."""
+  obs: jax.Array           # f32 [N, D]
+  next_obs: jax.Array      # f32 [N, D]
+  actions: jax.Array       # f32 [N, A]
+  not_terminal: jax.Array  # f32 [N]: 0 on a true termination (a time-out bootstraps)
+  proj: jax.Array          # f32 [N, P]: Π(s) (standardised)
+  init_idx: jax.Array      # i32 [N0]: rows that start an episode
+  expert_proj: jax.Array   # f32 [M, P]: Π(s) of the expert states
+
+
+class ExpertState(struct.PyTreeNode):
+  """Pre-computed SMODICE expert: classifier (R_E = logit), V_E, π_E."""
+  classifier: Learner
+  value: Learner
+  policy: Learner
+
+
+class DOIState(struct.PyTreeNode):
+  """One sweep entry's DOI learners: V_z, the discriminator ensemble, π(a|s,z), μ_z."""
+  value: Learner
+  disc: Learner
+  policy: Learner
+  mu: Learner
+
+
+@dataclasses.dataclass(frozen=True)
+class Normalizer:
+  """Observation standardisation from D_O; kept with the checkpoint."""
+  mean: np.ndarray  # [D]
+  std: np.ndarray   # [D]
+
+  @staticmethod
+  def fit(observations: np.ndarray) -> "Normalizer":
+    obs = np.asarray(observations, np.float64)
+    std = obs.std(axis=0)
+    # A constant feature (e.g. a fixed command) keeps scale 1: dividing by ~0 would blow up any
+    # state that differs from it (an expert or evaluation state).
+    std = np.where(std < 1e-6, 1.0, std)
+    return Normalizer(obs.mean(axis=0).astype(np.float32), std.astype(np.float32))
+
+  def __call__(self, x):
+    return (x - self.mean) / self.std
+
+
+def make_mesh(num_devices: int | None = None) -> Mesh:
+  """A 1-D mesh over the first `num_devices` devices (all when None), axis "data"."""
+  devices = jax.devices()
+  n = len(devices) if num_devices is None else num_devices
+  return Mesh(np.array(devices[:n]), ("data",))
+
+
+def put_data(offline, expert, projection: np.ndarray, norm: Normalizer, mesh: Mesh) -> Data:
+  """numpy dataset -> `Data` replicated on the mesh (works across hosts: built per shard)."""
+  proj = np.asarray(projection, np.int64)
+  obs = norm(offline.observations).astype(np.float32)
+  arrays = dict(
+      obs=obs,
+      next_obs=norm(offline.next_observations).astype(np.float32),
+      actions=np.asarray(offline.actions, np.float32),
+      not_terminal=(~np.asarray(offline.terminals, bool)).astype(np.float32),
+      proj=obs[:, proj],
+      init_idx=np.flatnonzero(offline.init_mask).astype(np.int32),
+      expert_proj=norm(expert.observations).astype(np.float32)[:, proj])
+  sharding = NamedSharding(mesh, P())
+  return Data(**{k: jax.make_array_from_callback(v.shape, sharding, lambda i, v=v: v[i])
+                 for k, v in arrays.items()})
+
+
+class Trainer:
+  """Networks, optimisers and the pure device functions of one configuration.
+
+  `obs_dim`, `act_dim`, `proj_dim`, `num_rows` fix the shapes; `mesh` the devices.
+  """
+
+  def __init__(self, cfg: DOIConfig, obs_dim: int, act_dim: int, proj_dim: int, num_rows: int,
+               mesh: Mesh):
+    self.cfg, self.mesh = cfg, mesh
+    self.obs_dim, self.act_dim, self.proj_dim, self.num_rows = obs_dim, act_dim, proj_dim, num_rows
+    self.ndev = mesh.devices.size
+    if cfg.batch_size % self.ndev:
+      from doi_jax.errors import UserError
+      raise UserError(f"--batch-size {cfg.batch_size} must be a multiple of the {self.ndev} devices")
+    z = cfg.num_skills
+    self.use_disc = cfg.variant == "doi"
+    self.value_net = SkillValues(z, cfg.value_hidden)
+    self.expert_value_net = SkillValues(1, cfg.value_hidden)
+    self.policy_net = TanhGaussianPolicy(act_dim, cfg.policy_hidden)
+    self.classifier_net = Classifier(cfg.classifier_hidden)
+    self.disc_net = DiscriminatorEnsemble(cfg.disdain_members, z, cfg.disc_hidden)
+    self.tx = {k: optax.adam(getattr(cfg, f"{k}_lr"))
+               for k in ("value", "policy", "disc", "classifier", "mu")}
+    self.chunk = max(self.ndev, min(_round_up(cfg.eval_chunk, self.ndev),
+                                    _round_up(num_rows, self.ndev)))
+    self.steps = dict(
+        value=dice.make_step(self.value_net.apply, self.tx["value"], cfg.gamma),
+        expert_value=dice.make_step(self.expert_value_net.apply, self.tx["value"], cfg.gamma),
+        policy=policy.make_step(self.policy_net.apply, self.tx["policy"]),
+        disc=discriminator.make_step(self.disc_net.apply, self.tx["disc"]),
+        classifier=classifier.make_step(self.classifier_net.apply, self.tx["classifier"],
+                                        cfg.gp_weight),
+    )
+    self.phase3 = lagrange.make_phase3(self.tx["mu"], cfg.grad_steps, cfg.mu_clip)
+
+  # ---------------------------------------------------------------- helpers
+  def shard_rows(self, idx: jax.Array) -> jax.Array:
+    """Splits a [B] index vector (and so everything gathered with it) over the "data" axis."""
+    return jax.lax.with_sharding_constraint(idx, NamedSharding(self.mesh, P("data")))
+
+  def sample(self, key: jax.Array, n: int | jax.Array, size: int) -> jax.Array:
+    return self.shard_rows(jax.random.randint(key, (size,), 0, n))
+
+  def over_dataset(self, fn, n: int):
+    """fn(idx [C]) -> pytree of [..., C] arrays, mapped over all n rows in chunks -> [..., n]."""
+    c = self.chunk
+    nc = math.ceil(n / c)
+    idx = jnp.minimum(jnp.arange(nc * c, dtype=jnp.int32), n - 1).reshape(nc, c)
+    out = jax.lax.map(lambda i: fn(self.shard_rows(i)), idx)
+    return jax.tree.map(lambda x: jnp.moveaxis(x, 0, -2).reshape(x.shape[1:-1] + (nc * c,))[..., :n], out)
+
+  def scan_steps(self, step, learner, make_batch, key, num_steps: int):
+    """K gradient steps of `step(learner, batch, key)`, each on a fresh batch; metrics averaged."""
+    def body(l, k):
+      kb, ks = jax.random.split(k)
+      l, m = step(l, make_batch(kb), ks)
+      return l, m
+    learner, metrics = jax.lax.scan(body, learner, jax.random.split(key, num_steps))
+    return learner, jax.tree.map(lambda x: jnp.mean(x, axis=0), metrics)
+
+  def value_batch(self, data: Data, key: jax.Array, reward_rows) -> dict:
+    """Phase-1 batch: transitions and initial states; reward_rows(idx) -> [Z, B]."""
+    k1, k2 = jax.random.split(key)
+    idx = self.sample(k1, self.num_rows, self.cfg.batch_size)
+    i0 = data.init_idx[self.sample(k2, data.init_idx.shape[0], self.cfg.batch_size)]
+    return dict(obs=data.obs[idx], next_obs=data.next_obs[idx], not_terminal=data.not_terminal[idx],
+                init_obs=data.obs[i0], reward=reward_rows(idx))
+
+  def residuals_all(self, value_params, value_apply, reward_table: jax.Array, data: Data):
+    """e [Z, N] over the whole dataset."""
+    def fn(i):
+      v = value_apply(value_params, jnp.concatenate([data.obs[i], data.next_obs[i]], axis=0))
+      c = i.shape[0]
+      return dice.residuals(reward_table[:, i], v[:, :c], v[:, c:], data.not_terminal[i], self.cfg.gamma)
+    return self.over_dataset(fn, self.num_rows)
+
+  # ---------------------------------------------------------------- pre-compute
+  def init_expert(self, key: jax.Array) -> ExpertState:
+    k1, k2, k3 = jax.random.split(key, 3)
+    d, p = jnp.zeros((1, self.obs_dim)), jnp.zeros((1, self.proj_dim))
+    return ExpertState(
+        classifier=init_learner(self.classifier_net.init(k1, p), self.tx["classifier"]),
+        value=init_learner(self.expert_value_net.init(k2, d), self.tx["value"]),
+        policy=init_learner(self.policy_net.init(k3, d, jnp.zeros((1, 1))), self.tx["policy"]))
+
+  def expert_reward(self, es: ExpertState, data: Data) -> jax.Array:
+    """R_E(s) = classifier logit of Π(s): [N]."""
+    return self.over_dataset(lambda i: self.classifier_net.apply(es.classifier.params, data.proj[i]),
+                             self.num_rows)
+
+  def expert_log_ratios(self, es: ExpertState, data: Data) -> jax.Array:
+    """log η_E [N], normalised over D_O."""
+    r = self.expert_reward(es, data)[None]
+    e = self.residuals_all(es.value.params, self.expert_value_net.apply, r, data)
+    return dice.log_ratios(e, self.cfg.log_ratio_clip)[0]
+
+  def precompute(self, key: jax.Array, data: Data):
+    """Classifier → R_E → Phase 1 with R_E → η_E → π_E by η_E-weighted BC. -> (ExpertState, metrics)."""
+    cfg = self.cfg
+    k0, k1, k2, k3 = jax.random.split(key, 4)
+    es = self.init_expert(k0)
+    b = cfg.batch_size
+
+    def cls_batch(k):
+      ke, ko = jax.random.split(k)
+      return {"expert": data.expert_proj[self.sample(ke, data.expert_proj.shape[0], b)],
+              "offline": data.proj[self.sample(ko, self.num_rows, b)]}
+    cls, m_cls = self._scan_log(self.steps["classifier"], es.classifier, cls_batch, k1,
+                                cfg.classifier_steps)
+    es = es.replace(classifier=cls)
+    r_e = self.expert_reward(es, data)
+    val, m_val = self._scan_log(self.steps["expert_value"], es.value,
+                                lambda k: self.value_batch(data, k, lambda i: r_e[i][None]), k2,
+                                cfg.expert_value_steps)
+    es = es.replace(value=val)
+    log_eta_e = self.expert_log_ratios(es, data)
+
+    def bc_batch(k):
+      i = self.sample(k, self.num_rows, b)
+      return {"obs": data.obs[i], "actions": data.actions[i], "weights": jnp.exp(log_eta_e[i])[None]}
+    pol, m_pol = self._scan_log(self.steps["policy"], es.policy, bc_batch, k3, cfg.expert_policy_steps)
+    es = es.replace(policy=pol)
+    metrics = {"classifier/loss": m_cls["loss"], "classifier/accuracy": m_cls["accuracy"],
+               "expert_value/loss": m_val["loss"], "expert_policy/loss": m_pol["loss"]}
+    return es, metrics, log_eta_e
+
+  def _scan_log(self, step, learner, make_batch, key, num_steps):
+    """Like scan_steps but keeps the per-step metrics (the pre-compute logs its curves)."""
+    def body(l, k):
+      kb, ks = jax.random.split(k)
+      return step(l, make_batch(kb), ks)
+    return jax.lax.scan(body, learner, jax.random.split(key, num_steps))
+
+  # ---------------------------------------------------------------- DOI
+  def init_doi(self, key: jax.Array) -> DOIState:
+    cfg = self.cfg
+    k1, k2, k3 = jax.random.split(key, 3)
+    d, p = jnp.zeros((1, self.obs_dim)), jnp.zeros((1, self.proj_dim))
+    mu = jnp.full((cfg.num_skills,), cfg.mu_init, jnp.float32)
+    return DOIState(
+        value=init_learner(self.value_net.init(k1, d), self.tx["value"]),
+        disc=init_learner(self.disc_net.init(k2, p), self.tx["disc"]),
+        policy=init_learner(self.policy_net.init(k3, d, jnp.zeros((1, cfg.num_skills))),
+                            self.tx["policy"]),
+        mu=init_learner(mu, self.tx["mu"]))
+
+  def skill_reward_table(self, st: DOIState, fixed_sigma: jax.Array, log_eta_e: jax.Array,
+                         data: Data):
+    """R_z(s, a) of eq. 19 for every row: (1 − σ(μ_z)) · disc term + σ(μ_z) · log η_E -> [Z, N]."""
+    sig = lagrange.sigma(st.mu.params, fixed_sigma)
+    if not self.use_disc:  # SMODICE†: σ ≡ 1, the discriminator term vanishes
+      return jnp.broadcast_to(log_eta_e[None], (self.cfg.num_skills, self.num_rows)), jnp.zeros(self.num_rows)
+    term, bonus = self.over_dataset(
+        lambda i: discriminator.ensemble_reward(self.disc_net.apply(st.disc.params, data.proj[i]),
+                                                self.cfg.disdain_scale), self.num_rows)
+    return (1.0 - sig)[:, None] * term + sig[:, None] * log_eta_e[None], bonus
+
+  def skill_log_ratios(self, st: DOIState, fixed_sigma, log_eta_e, data) -> jax.Array:
+    """log η_z [Z, N] of a state (normalised over D_O)."""
+    table, _ = self.skill_reward_table(st, fixed_sigma, log_eta_e, data)
+    e = self.residuals_all(st.value.params, self.value_net.apply, table, data)
+    return dice.log_ratios(e, self.cfg.log_ratio_clip)
+
+  def outer_step(self, st: DOIState, t: jax.Array, epsilon: jax.Array, fixed_sigma: jax.Array,
+                 log_eta_e: jax.Array, data: Data, run_key: jax.Array):
+    """One iteration of Algorithm 1 for one sweep entry. -> (DOIState, metrics)."""
+    cfg = self.cfg
+    k1, k2, k3 = jax.random.split(jax.random.fold_in(run_key, t), 3)
+    z = cfg.num_skills
+    # Phase 1 (q, μ fixed): V_z on R_z, then η_z over the whole dataset.
+    table, bonus = self.skill_reward_table(st, fixed_sigma, log_eta_e, data)
+    value, m1 = self.scan_steps(self.steps["value"], st.value,
+                                lambda k: self.value_batch(data, k, lambda i: table[:, i]), k1,
+                                cfg.grad_steps)
+    e = self.residuals_all(value.params, self.value_net.apply, table, data)
+    log_eta = dice.log_ratios(e, cfg.log_ratio_clip)
+    chex.assert_shape(log_eta, (z, self.num_rows))
+
+    # Phase 2 (η, μ fixed): discriminator ensemble and skill policy on η-weighted data.
+    def p2_batch(k):
+      i = self.sample(k, self.num_rows, cfg.batch_size)
+      return {"obs": data.obs[i], "actions": data.actions[i], "proj": data.proj[i],
+              "weights": jnp.exp(log_eta[:, i])}
+
+    def p2_step(carry, batch, key):
+      disc, pol = carry
+      md = {}
+      if self.use_disc:
+        disc, md = self.steps["disc"](disc, batch, key)
+      pol, mp = self.steps["policy"](pol, batch, key)
+      return (disc, pol), {"disc": md, "policy": mp}
+    (disc, pol), m2 = self.scan_steps(p2_step, (st.disc, st.policy), p2_batch, k2, cfg.grad_steps)
+
+    # Phase 3 (η fixed): φ_z (eq. 18) and the μ update.
+    phi = lagrange.kl_estimate(log_eta, log_eta_e)
+    mu, m3 = self.phase3(st.mu, {"phi": phi, "epsilon": epsilon, "fixed_sigma": fixed_sigma}, k3)
+    new = DOIState(value=value, disc=disc, policy=pol, mu=mu)
+
+    eta = jnp.exp(log_eta)
+    pair_l1 = jnp.mean(jnp.abs(eta[:, None] - eta[None]), axis=-1)  # [Z, Z]
+    metrics = {
+        "sigma_mu": lagrange.sigma(mu.params, fixed_sigma),
+        "phi_kl": phi,
+        "eta_pair_l1": jnp.sum(pair_l1) / (z * (z - 1)),
+        "eta_max": jnp.max(eta, axis=-1),
+        "disdain_bonus": jnp.mean(bonus),
+        "phase1/loss": m1["loss"],
+        "phase2/policy_loss": m2["policy"]["loss"],
+        "phase3/mu_loss": m3["loss"],
+    }
+    if self.use_disc:
+      metrics["phase2/disc_loss"] = m2["disc"]["loss"]
+      metrics["phase2/disc_weighted_accuracy"] = m2["disc"]["weighted_accuracy"]
+    return new, metrics
+
+  def run_chunk(self, states: DOIState, epsilon: jax.Array, fixed_sigma: jax.Array,
+                log_eta_e: jax.Array, data: Data, start: jax.Array, run_key: jax.Array,
+                num_steps: int):
+    """Outer steps start .. start + num_steps − 1 for every sweep entry (vmapped).
+
+    states: DOIState with a leading [E] axis; epsilon, fixed_sigma [E]. Metrics: [E, n, ...].
+    """
+    def one(st, eps, fs):
+      return jax.lax.scan(
+          lambda s, t: self.outer_step(s, t, eps, fs, log_eta_e, data, run_key), st,
+          start + jnp.arange(num_steps, dtype=jnp.int32))
+    return jax.vmap(one)(states, epsilon, fixed_sigma)
+
+  def final_log_ratios(self, states: DOIState, epsilon, fixed_sigma, log_eta_e, data) -> jax.Array:
+    """log η [E, Z, N] of the sweep's states."""
+    del epsilon
+    return jax.vmap(lambda s, f: self.skill_log_ratios(s, f, log_eta_e, data))(states, fixed_sigma)
+
+
+def stack(tree: Any, n: int) -> Any:
+  """Broadcasts every leaf to a leading [n] axis (the sweep starts from one initialisation)."""
+  return jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), tree)
+
+
+def _round_up(x: int, m: int) -> int:
+  return -(-x // m) * m
