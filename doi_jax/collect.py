@@ -1,0 +1,320 @@
+"""`doi collect`: train the DOMINO diverse trainer, then write the offline and expert datasets.
+
+    doi collect --config default --out data/default [--force] [--domino.num_iterations 10 ...]
+
+DIR/ gets collect.json (the resolved config), training/ (orbax checkpoints, metrics.jsonl, tb/),
+offline.hdf5 and expert.hdf5 (DATASET.md layout, written through `DatasetWriter`).
+
+Offline data (ALGORITHM.md "Data collection"): a mixture over the training checkpoints in order
+(1/2, 1/4, 1/8, 1/16, 1/32, 1/32 of the non-expert rows), all skills of each, stochastic actions,
+plus 1/160 of the rows from the expert. Expert = the deterministic target skill 0 of the last
+checkpoint. Fixed command (1, 0, 0), domain randomisation on.
+
+Rows are produced in *windows* of `episode_length` steps: every window starts from a fresh reset;
+an episode that terminates inside a window is followed by a new one (auto-reset), and the last
+row of a window is flagged a time-out (the window cut it). Windows are rolled out `collect_envs`
+at a time, one jitted `lax.scan` and one host transfer per chunk, and streamed to disk. Every
+chunk's key is derived from (seed, file, chunk index), so a re-run after an interruption rewrites
+the same bytes: training resumes from its latest checkpoint, an unfinished file is rewritten.
+Observations are stored without the skill one-hot.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from doi_jax import configs
+from doi_jax.errors import UserError
+
+PROG = "doi collect"
+DATA_FILES = ("offline.hdf5", "expert.hdf5")
+OFFLINE_FILE, EXPERT_FILE = 0, 1
+
+
+def _named():
+  from doi_jax.domino.config import NAMED
+  return NAMED
+
+
+# --- planning the windows ----------------------------------------------------------------------------
+
+def split_counts(total: int, shares) -> list[int]:
+  """Integer counts summing to `total`, proportional to `shares` (largest remainder)."""
+  shares = np.asarray(shares, float)
+  exact = total * shares / shares.sum()
+  counts = np.floor(exact).astype(int)
+  for i in np.argsort(-(exact - counts), kind="stable")[: total - counts.sum()]:
+    counts[i] += 1
+  return counts.tolist()
+
+
+def plan(cfg) -> dict[str, np.ndarray]:
+  """Per-window specs of both files: {'offline'|'expert': int array [W, 3] of (checkpoint index,
+  skill, is_expert)}. Offline windows: checkpoint segments in order, skills cycling inside each,
+  expert windows last."""
+  d = cfg.domino
+  n_ckpt = len(d.checkpoint_iters)
+  n_exp = int(round(cfg.offline_episodes * cfg.expert_fraction))
+  if cfg.expert_fraction > 0:
+    n_exp = max(n_exp, 1)
+  counts = split_counts(cfg.offline_episodes - n_exp, cfg.mixture)
+  rows = []
+  for c, n in enumerate(counts):
+    rows += [(c, w % d.num_skills, 0) for w in range(n)]
+  rows += [(n_ckpt - 1, 0, 1)] * n_exp
+  expert = [(n_ckpt - 1, 0, 1)] * cfg.expert_episodes
+  return {"offline": np.asarray(rows, np.int64).reshape(-1, 3), "expert": np.asarray(expert, np.int64).reshape(-1, 3)}
+
+
+def validate_config(cfg) -> None:
+  d = cfg.domino
+  if len(cfg.mixture) != len(d.checkpoint_iters):
+    raise UserError(f"mixture has {len(cfg.mixture)} shares but domino.checkpoint_iters has "
+                    f"{len(d.checkpoint_iters)} checkpoints; give one share per checkpoint")
+  if any(s < 0 for s in cfg.mixture) or sum(cfg.mixture) <= 0:
+    raise UserError(f"mixture shares must be ≥ 0 and not all 0, got {cfg.mixture}")
+  if list(d.checkpoint_iters) != sorted(set(d.checkpoint_iters)):
+    raise UserError(f"domino.checkpoint_iters must be strictly increasing, got {d.checkpoint_iters}")
+  if not 0 <= cfg.expert_fraction < 1:
+    raise UserError(f"expert_fraction must be in [0, 1), got {cfg.expert_fraction}")
+  for name in ("offline_episodes", "expert_episodes", "collect_envs", "episode_length"):
+    if getattr(cfg, name) < 1:
+      raise UserError(f"{name} must be ≥ 1, got {getattr(cfg, name)}")
+  if d.num_iterations < 1:
+    raise UserError(f"domino.num_iterations must be ≥ 1, got {d.num_iterations}")
+
+
+# --- the rollout of one chunk -----------------------------------------------------------------------
+
+def make_chunk_fn(env, policy, episode_length: int):
+  """A jitted `(stacked_actor, stacked_norm, spec [W, 3], key) -> rows` (time-major `[T, W, ...]`).
+
+  The actor parameters of all checkpoints are stacked on a leading axis: every env evaluates
+  all C policies and keeps its own checkpoint's action (C small MLPs are cheap next to the
+  physics, and one compiled function serves every chunk of both files).
+  """
+  import jax
+  import jax.numpy as jnp
+  from doi_jax.domino import networks
+  from doi_jax.domino.trainer import init_env_carry, step_autoreset
+
+  def chunk(actors, norms, spec, key):
+    ckpt, skill, det = spec[:, 0], spec[:, 1], spec[:, 2].astype(jnp.float32)
+    W = spec.shape[0]
+    k_env, k_roll = jax.random.split(key)
+    carry = init_env_carry(env, k_env, W)
+
+    def step(carry, k):
+      obs = carry.state.obs
+      mean, log_std = jax.vmap(lambda a, n: policy.dist(a, n, obs, skill))(actors, norms)     # [C, W, A]
+      mean, log_std = mean[ckpt, jnp.arange(W)], log_std[ckpt, jnp.arange(W)]
+      # The expert acts deterministically (squash of the mean); the mixture samples.
+      u = mean + (1.0 - det)[:, None] * jnp.exp(log_std) * jax.random.normal(k, mean.shape)
+      action = networks.squash(u, policy.action_dist)
+      info = carry.state.info
+      row = dict(observations=obs, actions=action, base_height=info["base_height"], qpos=info["qpos"],
+                 qvel=info["qvel"])
+      carry, tr = step_autoreset(env, carry, action)
+      row.update(next_observations=tr["next_obs"], rewards=tr["reward"], done=tr["done"],
+                 truncation=tr["truncation"])
+      return carry, row
+
+    _, rows = jax.lax.scan(step, carry, jax.random.split(k_roll, episode_length))
+    return rows
+
+  return jax.jit(chunk)
+
+
+def rows_of_chunk(rows: dict, spec: np.ndarray, valid: int, ckpt_iters) -> dict[str, np.ndarray]:
+  """Time-major device rows `[T, W, ...]` -> episode-ordered dataset rows (window after window)."""
+  T = rows["observations"].shape[0]
+  env_major = {k: np.swapaxes(np.asarray(v), 0, 1)[:valid] for k, v in rows.items()}   # [W, T, ...]
+  done = env_major["done"] > 0
+  trunc = env_major["truncation"] > 0
+  terminals = done & ~trunc
+  timeouts = trunc.copy()
+  timeouts[:, -1] |= ~terminals[:, -1]            # the window's end cuts the running episode
+  flat = lambda x: x.reshape((-1,) + x.shape[2:])
+  spec = spec[:valid]
+  out = {k: flat(env_major[k]).astype(np.float32) for k in ("observations", "actions", "next_observations",
+                                                             "rewards")}
+  out.update({
+      "terminals": flat(terminals), "timeouts": flat(timeouts),
+      "infos/skill": np.repeat(spec[:, 1], T).astype(np.int32),
+      "infos/checkpoint": np.repeat(np.asarray(ckpt_iters)[spec[:, 0]], T).astype(np.int32),
+      "infos/is_expert": np.repeat(spec[:, 2] > 0, T),
+      "infos/base_height": flat(env_major["base_height"]).astype(np.float32),
+      "infos/qpos": flat(env_major["qpos"]).astype(np.float32),
+      "infos/qvel": flat(env_major["qvel"]).astype(np.float32)})
+  return out
+
+
+def _projection_and_names(env_name: str):
+  try:
+    from envs import solo12
+    names = []
+    for name, sl in sorted(solo12.OBS_SLICES.items(), key=lambda kv: kv[1].start):
+      names += [f"{name}_{i}" for i in range(sl.stop - sl.start)]
+    return list(solo12.PROJECTION_INDICES), names
+  except ImportError:
+    if not env_name.startswith("fake"):
+      raise
+    return [0, 1, 5], None
+
+
+def write_file(path: Path, which: int, specs: np.ndarray, chunk_fn, actors, norms, cfg, attrs: dict,
+               progress: bool, interrupt: Callable[[int], None] | None = None) -> None:
+  """Rolls out and streams one dataset file, chunk by chunk (atomic: temp name until complete)."""
+  import jax
+  from tqdm import tqdm
+  from doi_jax.dataset import DatasetWriter
+
+  W = cfg.collect_envs
+  n_chunks = -(-len(specs) // W)
+  base = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), which)
+  with DatasetWriter(path, attrs=attrs) as writer:
+    bar = tqdm(total=len(specs) * cfg.episode_length, desc=path.name, unit="row", disable=not progress,
+               dynamic_ncols=True)
+    try:
+      for c in range(n_chunks):
+        if interrupt is not None:
+          interrupt(c)
+        spec = specs[c * W:(c + 1) * W]
+        valid = len(spec)
+        # Pad the last chunk to W windows (one compiled shape); the padding is dropped.
+        spec = np.concatenate([spec, np.repeat(spec[-1:], W - valid, axis=0)])
+        rows = jax.device_get(chunk_fn(actors, norms, spec, jax.random.fold_in(base, c)))
+        writer.append(rows_of_chunk(rows, spec, valid, cfg.domino.checkpoint_iters))
+        bar.update(valid * cfg.episode_length)
+    finally:
+      bar.close()
+
+
+# --- the output folder ----------------------------------------------------------------------------
+
+def prepare_out(out: Path, cfg, force: bool) -> None:
+  """Checks the output folder; refuses anything that is not empty or this collection's own."""
+  resolved = configs.to_dict(cfg)
+  if out.exists() and not out.is_dir():
+    raise UserError(f"--out {str(out)!r} exists and is not a folder")
+  if force and out.exists() and any(out.iterdir()):
+    shutil.rmtree(out)
+  if out.exists() and any(out.iterdir()):
+    meta = out / "collect.json"
+    if not meta.exists():
+      raise UserError(f"--out {str(out)!r} is not empty and holds no collect.json (not a collection); "
+                      "choose an empty folder or pass --force to overwrite it")
+    try:
+      previous = json.loads(meta.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+      raise UserError(f"{meta} is unreadable ({e}): a half-written previous run; pass --force to start over")
+    if previous != resolved:
+      diff = sorted(_diff(previous, resolved))
+      raise UserError(f"{str(out)!r} holds a collection made with a different config (fields differ: "
+                      f"{', '.join(diff[:8])}); pass --force to overwrite it, or choose another --out")
+    training = out / "training"
+    if (out / DATA_FILES[0]).exists() and not (training / "done.json").exists():
+      raise UserError(f"{out}: offline.hdf5 exists but training/done.json does not: a half-written "
+                      "or foreign previous run; pass --force to start over")
+  try:
+    out.mkdir(parents=True, exist_ok=True)
+    probe = out / ".write_probe"
+    probe.write_text("")
+    probe.unlink()
+  except OSError as e:
+    raise UserError(f"--out {str(out)!r} is not writable: {e}")
+  # Temp files of a killed writer (never complete-looking) are ours to delete.
+  for stale in out.glob(".*.hdf5.*.tmp"):
+    stale.unlink(missing_ok=True)
+  from doi_jax.fileio import write_json
+  write_json(out / "collect.json", resolved)
+
+
+def _diff(a, b, prefix=""):
+  if isinstance(a, dict) and isinstance(b, dict):
+    for k in set(a) | set(b):
+      yield from _diff(a.get(k), b.get(k), f"{prefix}{k}.")
+  elif a != b:
+    yield prefix.rstrip(".")
+
+
+# --- entry points ---------------------------------------------------------------------------------
+
+def collect(cfg, out, force: bool = False, progress: bool = True, *, stop_training_after: int | None = None,
+            interrupt: Callable[[int, int], None] | None = None) -> dict:
+  """Trains (or reuses DIR/training) and writes DIR/offline.hdf5 and DIR/expert.hdf5.
+
+  `stop_training_after` / `interrupt(file, chunk)` simulate an interruption (tests).
+  Returns a summary dict (rows, seconds).
+  """
+  validate_config(cfg)
+  out = Path(out)
+  prepare_out(out, cfg, force)
+  t0 = time.time()
+  import jax
+  import numpy as onp
+  from doi_jax.domino import trainer as domino
+
+  env = domino.make_env(cfg.env, cfg.command, cfg.episode_length)
+  tr = domino.train(env, cfg.domino, out / "training", progress=progress, stop_after=stop_training_after)
+  t_train = time.time() - t0
+  specs = plan(cfg)
+  summary = {"train_s": t_train, "rows": {}}
+  todo = [(i, name) for i, name in enumerate(DATA_FILES) if not (out / name).exists()]
+  if todo:
+    policies = domino.load_policies(tr, out / "training", cfg.domino.checkpoint_iters)
+    stack = lambda trees: jax.tree.map(lambda *x: onp.stack(x), *trees)
+    actors, norms = stack([p["actor"] for p in policies]), stack([p["normalizer"] for p in policies])
+    chunk_fn = make_chunk_fn(env, tr.policy, cfg.episode_length)
+    projection, names = _projection_and_names(cfg.env)
+    for which, name in todo:
+      kind = name.split(".")[0]
+      attrs = {"env": cfg.env, "projection": projection, "seed": cfg.seed, "kind": kind,
+               "config": json.dumps(configs.to_dict(cfg), sort_keys=True),
+               "checkpoint_iters": list(cfg.domino.checkpoint_iters), "num_skills": cfg.domino.num_skills,
+               "episode_length": cfg.episode_length, "command": json.dumps(list(cfg.command))}
+      if names is not None and len(names) == env.observation_size:
+        attrs["obs_names"] = names
+      hook = None if interrupt is None else (lambda c, w=which: interrupt(w, c))
+      write_file(out / name, which, specs[kind], chunk_fn, actors, norms, cfg, attrs, progress, hook)
+  # The files must pass the loaders' validation before the run counts as done.
+  from doi_jax.dataset import load_expert, load_offline
+  offline = load_offline(out / DATA_FILES[0])
+  expert = load_expert(out / DATA_FILES[1], offline)
+  summary["rows"] = {"offline": offline.num_rows, "expert": int(expert.observations.shape[0])}
+  summary["total_s"] = time.time() - t0
+  return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+  argv = sys.argv[1:] if argv is None else list(argv)
+  parser = argparse.ArgumentParser(prog=PROG, add_help=False)
+  parser.add_argument("--config", default="default")
+  parser.add_argument("--out")
+  parser.add_argument("--force", action="store_true")
+  parser.add_argument("--no-progress", action="store_true")
+  parser.add_argument("-h", "--help", action="store_true")
+  known, rest = parser.parse_known_args(argv)
+  named = _named()
+  base = configs.pick(named, known.config)
+  if known.help:
+    print(f"usage: {PROG} --config {{{','.join(named)}}} --out DIR [--force] [--no-progress] [overrides]\n")
+    configs.override(base, ["--help"], PROG, __doc__)
+    return 0
+  if not known.out:
+    raise UserError("--out DIR is required (the folder for offline.hdf5, expert.hdf5 and training/)")
+  cfg = configs.override(base, rest, PROG, __doc__)
+  summary = collect(cfg, known.out, force=known.force, progress=not known.no_progress)
+  print(f"{PROG}: wrote {known.out}/offline.hdf5 ({summary['rows']['offline']} rows) and "
+        f"{known.out}/expert.hdf5 ({summary['rows']['expert']} rows) in {summary['total_s']:.0f} s "
+        f"(training {summary['train_s']:.0f} s)")
+  return 0

@@ -1,0 +1,140 @@
+"""Hyper-parameters of the DOMINO-style diverse PPO trainer and of the data collection.
+
+Sources: ALGORITHM.md "Data collection" (Supplementary C of the DOI paper, the authors' lab
+config for Solo12). `default` is sized for `make collect` on a 2-core CPU (every stage runs, in
+minutes); `paper` is the paper's scale for one GPU.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Tuple
+
+
+@dataclasses.dataclass(frozen=True)
+class DominoConfig:
+  """Diverse on-policy trainer: PPO + successor-feature repulsion + Lagrange constraint."""
+
+  num_envs: int = 4096
+  """Parallel environments (sharded over the devices present; must divide evenly)."""
+  unroll_length: int = 24
+  """Environment steps per environment and training iteration."""
+  num_iterations: int = 2000
+  """Training iterations (one iteration = rollout + GAE + PPO epochs + Lagrange + SF update)."""
+  num_skills: int = 5
+  """K skills; skill 0 is the target skill (extrinsic reward only). Env i has skill i mod K."""
+  num_epochs: int = 5
+  """PPO epochs over each rollout."""
+  num_minibatches: int = 4
+  """Minibatches per epoch (num_envs * unroll_length must be divisible by it)."""
+  learning_rate: float = 1e-3
+  """Adam step size (initial value when adaptive)."""
+  adaptive_lr: bool = True
+  """Adapt the step size on the policy KL (rsl_rl schedule: ×/÷ 1.5 outside [kl/2, 2·kl])."""
+  desired_kl: float = 0.01
+  """Target KL between the rollout policy and the updated one (adaptive step size)."""
+  lr_bounds: Tuple[float, float] = (1e-5, 1e-2)
+  """Range the adaptive step size is kept in."""
+  clip_eps: float = 0.2
+  """PPO ratio clip."""
+  value_clip: float = 0.2
+  """Value clipping around the rollout values (0 = unclipped)."""
+  entropy_coef: float = 0.01
+  """Entropy bonus weight."""
+  value_coef: float = 1.0
+  """Value loss weight."""
+  max_grad_norm: float = 1.0
+  """Global gradient-norm clip."""
+  gamma: float = 0.99
+  """Discount."""
+  gae_lambda: float = 0.95
+  """GAE λ."""
+  hidden_sizes: Tuple[int, ...] = (512, 256, 128)
+  """Hidden layers of actor and critic (separate networks)."""
+  activation: str = "elu"
+  """Hidden activation: elu | relu | tanh | swish."""
+  action_dist: str = "tanh"
+  """'tanh': tanh-squashed Gaussian; 'clip': Gaussian clipped to [-1, 1] in the env (rsl_rl)."""
+  init_std: float = 1.0
+  """Initial standard deviation of the (state-independent) Gaussian."""
+  obs_clip: float = 5.0
+  """Normalised observations are clipped to ±this."""
+  sf_decay: float = 0.99
+  """EMA decay of the per-skill mean features ψ̄_z."""
+  phi_transform: str = "abs"
+  """Map applied to the env features before averaging: 'abs' (|φ|) or 'identity'. The features are
+  velocities whose time-average is ~0 for any bounded gait, so ψ̄ of raw φ barely separates skills;
+  |φ| measures how much each body part moves (gait height/frequency, body sway)."""
+  intrinsic_scale: float = 1.0
+  """Scale of the intrinsic reward φ̂·(ψ̄_z − ψ̄_j*)/‖ψ̄_z − ψ̄_j*‖ (φ̂ standardised features)."""
+  alpha: float = 0.9
+  """Optimality ratio: constraint v̄_z ≥ α·v̄_0 for z ≥ 1."""
+  value_decay: float = 0.9
+  """EMA decay of the per-skill extrinsic returns v̄_z."""
+  lagrange_lr: float = 1e-2
+  """Adam step size of the Lagrange logits λ_z."""
+  lagrange_init: float = 0.0
+  """Initial λ_z (σ(0) = 0.5: equal extrinsic and intrinsic weight)."""
+  lagrange_clip: float = 5.0
+  """λ_z is clipped to ±this (σ stays in [0.007, 0.993])."""
+  checkpoint_iters: Tuple[int, ...] = (0, 50, 100, 500, 1500, 2000)
+  """Iterations whose policies are saved for the dataset mixture (0 = before any update)."""
+  resume_every: int = 100
+  """Iterations between full-state checkpoints for resuming (only the latest is kept)."""
+  log_every: int = 10
+  """Iterations per jitted lax.scan between host-side logging."""
+  seed: int = 0
+  """Training seed."""
+
+
+@dataclasses.dataclass(frozen=True)
+class CollectConfig:
+  """`doi collect`: train DOMINO, then write offline.hdf5 (checkpoint mixture) and expert.hdf5."""
+
+  env: str = "solo12_locomotion"
+  """Environment name for `envs.make` (the command is fixed, DR on)."""
+  command: Tuple[float, float, float] = (1.0, 0.0, 0.0)
+  """Fixed command (vx, vy, ωz) for training and collection."""
+  episode_length: int = 250
+  """Steps per episode (a time-out ends it)."""
+  domino: DominoConfig = DominoConfig()
+  """Trainer hyper-parameters."""
+  offline_episodes: int = 4000
+  """Rows of offline.hdf5 = offline_episodes × episode_length (1/160 of them expert rows)."""
+  expert_episodes: int = 4000
+  """Rows of expert.hdf5 = expert_episodes × episode_length."""
+  expert_fraction: float = 1.0 / 160.0
+  """Share of offline rows that come from the expert (paper: 1/160)."""
+  mixture: Tuple[float, ...] = (1 / 2, 1 / 4, 1 / 8, 1 / 16, 1 / 32, 1 / 32)
+  """Share of the non-expert offline rows from each checkpoint, in checkpoint order."""
+  collect_envs: int = 1024
+  """Episode windows rolled out in parallel per chunk (one lax.scan + one host transfer each)."""
+  seed: int = 0
+  """Collection seed (rollout keys are derived from it and the chunk index)."""
+
+
+def _default() -> CollectConfig:
+  # 2 CPU cores, ≤ 10 min incl. compile: 64 envs × 24 steps × 40 iterations ≈ 61k env steps,
+  # checkpoints at the paper's iterations scaled by 40/2000, ~40k offline rows.
+  return CollectConfig(
+      domino=DominoConfig(
+          num_envs=64, unroll_length=24, num_iterations=40, hidden_sizes=(128, 64),
+          checkpoint_iters=(0, 1, 2, 10, 30, 40), resume_every=10, log_every=2, num_minibatches=4),
+      offline_episodes=160, expert_episodes=40, collect_envs=40)
+
+
+def _paper() -> CollectConfig:
+  return CollectConfig(
+      domino=DominoConfig(), offline_episodes=4000, expert_episodes=4000, collect_envs=1000)
+
+
+def _smoke() -> CollectConfig:
+  # Tests: tiny everything.
+  return CollectConfig(
+      domino=DominoConfig(
+          num_envs=10, unroll_length=8, num_iterations=5, hidden_sizes=(16,), num_epochs=2,
+          num_minibatches=2, checkpoint_iters=(0, 1, 2, 3, 4, 5), resume_every=2, log_every=2),
+      episode_length=20, offline_episodes=32, expert_episodes=4, collect_envs=8)
+
+
+NAMED = {"default": _default(), "paper": _paper(), "smoke": _smoke()}
