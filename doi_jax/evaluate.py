@@ -55,6 +55,9 @@ class EvalConfig:
   seeds: tuple[str, ...] = ()
   """Other training runs (seeds) of the same ε sweep to aggregate with RUN: run folders, or one number N meaning
   RUN plus the N − 1 sibling runs RUN-seed1 … RUN-seed{N−1} (also accepted: RUN_seed1 …, RUN/../seed1 …)."""
+  fixed_sigma_run: str | None = None
+  """A companion run trained with `--fixed-sigma ...` (Supplementary D): evaluated the same way, its figures
+  (S1, S2) and tables go into this report."""
   episode_length: int = 0
   """Steps per episode; 0 = the env's (as the data)."""
   gamma: float = 0.99
@@ -144,7 +147,10 @@ def load_ratios(run: Path) -> dict[str, np.ndarray]:
     raise UserError(f"{path}: shapes disagree: epsilon {eps.shape}, eta {eta.shape}, eta_expert {eta_e.shape}")
   if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(eta_e))):
     raise UserError(f"{path}: eta / eta_expert contain non-finite values")
-  return {"epsilon": eps, "eta": eta, "eta_expert": eta_e}
+  out = {"epsilon": eps, "eta": eta, "eta_expert": eta_e}
+  if "fixed_sigma" in r and r["fixed_sigma"].shape == eps.shape:
+    out["fixed_sigma"] = r["fixed_sigma"].astype(np.float64)
+  return out
 
 
 def read_config(run: Path) -> dict:
@@ -186,14 +192,27 @@ def read_training_log(run: Path) -> list[dict]:
   return out
 
 
-def fixed_sigma(config: dict) -> float | None:
-  """σ(μ_z) of a fixed-multiplier run (Supplementary D), or None for the adaptive DOI."""
-  v = _find(config, ("fixed_sigma", "sigma_fixed", "fixed_sigma_mu"))
-  if isinstance(v, (int, float)):
-    return float(v)
-  if isinstance(v, (list, tuple)) and v and all(isinstance(x, (int, float)) for x in v):
-    return float(np.mean(v))
-  return None
+def sweep_of(ratios: dict[str, np.ndarray], config: dict) -> dict:
+  """What the run's sweep entries vary: the KL bound ε (DOI), or a fixed σ(μ_z) (Supplementary D, `--fixed-sigma`).
+
+  Returns {axis: "epsilon" | "fixed_sigma", values [E], labels [E] (short, for legends/tables), xlabel, epsilon [E]}.
+  """
+  eps = np.asarray(ratios["epsilon"], np.float64)
+  fs = ratios.get("fixed_sigma")
+  if fs is None:
+    v = _find(config, ("fixed_sigma",))
+    if isinstance(v, (list, tuple)) and len(v) == len(eps) and all(isinstance(x, (int, float)) for x in v):
+      fs = np.asarray(v, np.float64)
+    elif isinstance(v, (int, float)):
+      fs = np.full(len(eps), float(v))
+  variant = _find(config, ("variant",))
+  if fs is not None and np.all(np.isfinite(fs)) and variant != "smodice-dagger":
+    return {"axis": "fixed_sigma", "values": fs.tolist(), "epsilon": eps.tolist(), "xlabel": "fixed σ(μ_z)",
+            "labels": [f"σ={x:g}" for x in fs]}
+  if not np.all(np.isfinite(eps)):
+    raise UserError(f"ratios.npz: epsilon has non-finite entries {eps.tolist()} and the run records no fixed σ")
+  return {"axis": "epsilon", "values": eps.tolist(), "epsilon": eps.tolist(), "xlabel": "KL bound ε",
+          "labels": [f"ε={x:g}" for x in eps]}
 
 
 def resolve_seed_runs(run: Path, seeds: tuple[str, ...]) -> list[Path]:
@@ -461,6 +480,7 @@ def _log(msg: str) -> None:
 
 
 def evaluate_run(run: Path, cfg: EvalConfig, data_dir: Path | None) -> RunResult:
+  """Offline metrics, and (when the data names a simulator) the MJX Monte Carlo and obstacle test, of one run."""
   run = _check_run_dir(run)
   ratios = load_ratios(run)
   config = read_config(run)
@@ -475,12 +495,12 @@ def evaluate_run(run: Path, cfg: EvalConfig, data_dir: Path | None) -> RunResult
       raise UserError(f"{run / 'ratios.npz'} has {ratios['eta'].shape[2]} rows but {offline.path} has "
                       f"{offline.num_rows}: --data is not the dataset this run was trained on")
 
-  _log(f"{run}: offline metrics over {ratios['eta'].shape[2]} transitions, ε = {ratios['epsilon'].tolist()}, "
+  sweep = sweep_of(ratios, config)
+  _log(f"{run}: offline metrics over {ratios['eta'].shape[2]} transitions, {', '.join(sweep['labels'])}, "
        f"{z_count} skills")
   summary: dict[str, Any] = {
-      "run": str(run), "data": None if data_dir is None else str(data_dir), "epsilon": ratios["epsilon"].tolist(),
-      "num_skills": int(z_count), "fixed_sigma": fixed_sigma(config),
-      "train_command": _find(config, ("command", "argv")),
+      "run": str(run), "data": None if data_dir is None else str(data_dir), "epsilon": sweep["epsilon"],
+      "sweep": sweep, "num_skills": int(z_count), "train_command": _find(config, ("command", "argv")),
       "offline": offline_metrics(ratios, offline), "online": None, "obstacle": None, "notes": [],
   }
   if data_dir is None:
@@ -492,8 +512,8 @@ def evaluate_run(run: Path, cfg: EvalConfig, data_dir: Path | None) -> RunResult
   env_name = trained.env_name or (offline.env_name if offline is not None else None)
   summary["env"] = env_name
   if len(trained.epsilons) != e_count or int(trained.num_skills) != z_count:
-    raise UserError(f"{run}: checkpoint has {len(trained.epsilons)} ε × {trained.num_skills} skills but ratios.npz "
-                    f"has {e_count} × {z_count}")
+    raise UserError(f"{run}: checkpoint has {len(trained.epsilons)} sweep entries × {trained.num_skills} skills but "
+                    f"ratios.npz has {e_count} × {z_count}")
   result = RunResult(path=run, summary=summary, ratios=ratios, log=log)
 
   if env_name not in SIMULATED_ENVS:
@@ -510,7 +530,7 @@ def evaluate_run(run: Path, cfg: EvalConfig, data_dir: Path | None) -> RunResult
                     f"{env_name} has {env.observation_size} / {env.action_size}")
   num_steps = int(cfg.episode_length or getattr(getattr(env, "config", None), "episode_length", 250))
   act, p_count = policy_table(trained)
-  summary["env_settings"] = {k: v for k, v in settings.items()}
+  summary["env_settings"] = dict(settings)
   summary["episode_length"] = num_steps
   summary["gamma"] = cfg.gamma
 
@@ -533,7 +553,7 @@ def evaluate_run(run: Path, cfg: EvalConfig, data_dir: Path | None) -> RunResult
       res_o = jax.device_get(roll_o(jax.random.PRNGKey(cfg.seed + 1)))
       summary["obstacle"]["results"][f"{h:g}"] = summarise_obstacle(res_o, e_count, z_count, cfg.robust_threshold)
       result.obstacle_qpos[float(h)] = np.asarray(res_o["qpos"])
-      _log(f"{run}: obstacle {h:g} m in {time.time() - t0:.1f} s")
+      _log(f"{run}: obstacle {h:g} m, {obs_eps} episodes per policy, in {time.time() - t0:.1f} s")
   return result
 
 
@@ -544,8 +564,8 @@ def evaluate_run(run: Path, cfg: EvalConfig, data_dir: Path | None) -> RunResult
 SEED_KEYS = ("l1_pairwise", "sr_distance", "return_pct_expert_mean", "base_height_std")
 
 
-def per_epsilon_curves(r: RunResult) -> dict[str, np.ndarray]:
-  """The four per-ε curves of one run (Figs. 2b, 3a, 3b) as arrays [E] (absent ones omitted)."""
+def per_entry_curves(r: RunResult) -> dict[str, np.ndarray]:
+  """The four per-sweep-entry curves of one run (Figs. 2b, 3a, 3b) as arrays [E] (absent ones omitted)."""
   s = r.summary
   out = {"l1_pairwise": np.asarray(s["offline"]["l1_pairwise"])}
   if s["online"]:
@@ -557,13 +577,18 @@ def per_epsilon_curves(r: RunResult) -> dict[str, np.ndarray]:
 
 
 def aggregate(results: list[RunResult]) -> dict:
-  eps0 = results[0].summary["epsilon"]
+  """Mean and std across training runs (seeds) of the per-entry curves; the runs must share the sweep."""
+  v0 = results[0].summary["sweep"]
   for r in results[1:]:
-    if not np.allclose(r.summary["epsilon"], eps0):
-      raise UserError(f"seed run {r.path} has ε = {r.summary['epsilon']} but {results[0].path} has {eps0}: "
-                      "seeds must share the ε sweep")
-  curves = [per_epsilon_curves(r) for r in results]
-  out = {"runs": [str(r.path) for r in results], "epsilon": eps0}
+    v = r.summary["sweep"]
+    if v["axis"] != v0["axis"] or not np.allclose(v["values"], v0["values"]):
+      raise UserError(f"seed run {r.path} sweeps {v['axis']} = {v['values']} but {results[0].path} sweeps "
+                      f"{v0['axis']} = {v0['values']}: seeds must share the sweep")
+    if r.summary["num_skills"] != results[0].summary["num_skills"]:
+      raise UserError(f"seed run {r.path} has {r.summary['num_skills']} skills, {results[0].path} "
+                      f"{results[0].summary['num_skills']}")
+  curves = [per_entry_curves(r) for r in results]
+  out: dict[str, Any] = {"runs": [str(r.path) for r in results], "axis": v0["axis"], "values": v0["values"]}
   for k in SEED_KEYS:
     if all(k in c for c in curves):
       out[k] = metrics.aggregate_seeds([c[k] for c in curves])
@@ -583,78 +608,88 @@ def _series(agg: dict, key: str, single: list[dict] | None) -> dict:
   return {"mean": m}
 
 
-def make_figures(main: RunResult, agg: dict, fig_dir: Path) -> dict[str, str]:
-  """Writes the figures; returns name → file name (relative to fig_dir)."""
+def _return_pct(on: dict) -> np.ndarray:
+  return np.asarray([[s["return_pct_expert"]["mean"] if s["return_pct_expert"] else np.nan for s in row]
+                     for row in on["skills"]])
+
+
+def make_figures(res: RunResult, agg: dict, fig_dir: Path, prefix: str = "") -> dict[str, str]:
+  """Writes one run's figures; returns figure key → file name (relative to fig_dir).
+
+  An ε sweep gives Figs. 2a, 2b, 3a, 3b, 4a, 4b (+ obstacle table); a fixed-σ sweep (Supplementary D) gives the
+  same quantities against σ as Figs. S1 (diversity) and S2 (return, base-height std), plus 2a and φ over training.
+  `prefix` is prepended to file names (a companion fixed-σ run's figures sit beside the main run's).
+  """
   from doi_jax import figures
-  eps = np.asarray(main.summary["epsilon"])
-  e_count = len(eps)
-  fixed = main.summary.get("fixed_sigma")
-  tag = f" (fixed σ(μ) = {fixed:g})" if fixed is not None else ""
-  seeds_note = f", mean ± std over {agg['l1_pairwise']['n']} seeds" if agg["l1_pairwise"]["n"] > 1 else ""
+  sw = res.summary["sweep"]
+  x, labels, fixed = np.asarray(sw["values"]), sw["labels"], sw["axis"] == "fixed_sigma"
+  eps = np.asarray(sw["epsilon"], np.float64)
+  e_count = len(x)
+  n_seeds = agg["l1_pairwise"]["n"]
+  seeds_note = f", mean ± std over {n_seeds} seeds" if n_seeds > 1 else ""
+  on = res.summary["online"]
   made: dict[str, str] = {}
 
-  lo_i, hi_i = int(np.argmin(eps)), int(np.argmax(eps))
-  panels = {figures.eps_label(eps[lo_i]): main.ratios["eta"][lo_i]}
+  def fname(key: str, stem: str) -> Path:
+    made[key] = f"{prefix}{stem}.png"
+    return fig_dir / made[key]
+
+  def panel_title(i: int) -> str:
+    if fixed:
+      return f"fixed σ(μ_z) = {x[i]:g}"
+    return figures.eps_label(x[i])
+
+  lo_i, hi_i = int(np.argmin(x)), int(np.argmax(x))
+  panels = {panel_title(lo_i): res.ratios["eta"][lo_i]}
   if hi_i != lo_i:
-    panels[figures.eps_label(eps[hi_i])] = main.ratios["eta"][hi_i]
-  figures.eta_distributions(fig_dir / "fig2a_eta_distributions.png", panels, main.ratios["eta_expert"])
-  made["fig2a"] = "fig2a_eta_distributions.png"
+    panels[panel_title(hi_i)] = res.ratios["eta"][hi_i]
+  figures.eta_distributions(fname("fig2a", "fig2a_eta_distributions"), panels, res.ratios["eta_expert"])
 
-  l1_label = "DOI" + tag + seeds_note
-  figures.versus_epsilon(fig_dir / "fig2b_l1_distance.png", eps, {l1_label: _series(agg, "l1_pairwise", None)},
-                         "mean over skill pairs of E_{D_O}|η_zi − η_zj|",
-                         "Offline diversity: ℓ1 distance between skills' ratios")
-  made["fig2b"] = "fig2b_l1_distance.png"
-
-  on = main.summary["online"]
+  l1 = {"offline, ratios η_z" + seeds_note: _series(agg, "l1_pairwise", None)}
+  l1_y, l1_t = "mean over skill pairs of E_{D_O}|η_zi − η_zj|", "Offline diversity: ℓ1 distance between skills' ratios"
+  sr_y = "mean over skill pairs of ‖ψ_zi − ψ_zj‖₂"
+  sr_t = "Online diversity: distance between successor representations ψ_z (MJX)"
+  if not fixed:
+    figures.versus_epsilon(fname("fig2b", "fig2b_l1_distance"), x, l1, l1_y, l1_t, xlabel=sw["xlabel"])
+    if on is not None:
+      figures.versus_epsilon(fname("fig3a", "fig3a_sr_distance"), x,
+                             {"DOI" + (seeds_note or ", 95% bootstrap CI"):
+                              _series(agg, "sr_distance", on["sr_distance"])}, sr_y, sr_t, xlabel=sw["xlabel"])
+  else:
+    pan = [(l1_y, l1_t, l1)]
+    if on is not None:
+      pan.append((sr_y, "Online diversity: SR distance (MJX)",
+                  {"fixed σ" + (seeds_note or ", 95% bootstrap CI"): _series(agg, "sr_distance", on["sr_distance"])}))
+    figures.panels(fname("figS1", "figS1_fixed_sigma_diversity"), x, pan, sw["xlabel"],
+                   "Supplementary D: diversity with a fixed multiplier σ(μ_z)")
   if on is not None:
-    figures.versus_epsilon(fig_dir / "fig3a_sr_distance.png", eps,
-                           {"DOI" + tag + (seeds_note or ", 95% bootstrap CI"):
-                            _series(agg, "sr_distance", on["sr_distance"])},
-                           "mean over skill pairs of ‖ψ_zi − ψ_zj‖₂",
-                           "Online diversity: distance between successor representations ψ_z (MJX)")
-    made["fig3a"] = "fig3a_sr_distance.png"
-    ret = np.asarray([[s["return_pct_expert"]["mean"] if s["return_pct_expert"] else np.nan for s in row]
-                      for row in on["skills"]])
-    spread = np.asarray(agg["return_pct_expert_mean"]["std"]) if agg["return_pct_expert_mean"]["n"] > 1 else None
-    figures.return_and_height_std(fig_dir / "fig3b_return_and_height_std.png", eps, ret,
-                                  _series(agg, "base_height_std", on["base_height_std"]), spread, title_suffix=tag)
-    made["fig3b"] = "fig3b_return_and_height_std.png"
-    if fixed is not None:
-      # Supplementary D: the same plots for the fixed-multiplier variant.
-      figures.versus_epsilon(fig_dir / "figS1_fixed_sigma_diversity.png", eps,
-                             {"ℓ1 of η (offline)": _series(agg, "l1_pairwise", None),
-                              "‖ψ_zi − ψ_zj‖₂ (online)": _series(agg, "sr_distance", on["sr_distance"])},
-                             "mean pairwise distance", f"Diversity with fixed σ(μ_z) = {fixed:g}")
-      figures.return_and_height_std(fig_dir / "figS2_fixed_sigma_return.png", eps, ret,
-                                    _series(agg, "base_height_std", on["base_height_std"]), spread,
-                                    title_suffix=tag)
-      made["figS1"], made["figS2"] = "figS1_fixed_sigma_diversity.png", "figS2_fixed_sigma_return.png"
-  elif fixed is not None:
-    figures.versus_epsilon(fig_dir / "figS1_fixed_sigma_diversity.png", eps,
-                           {"ℓ1 of η (offline)": _series(agg, "l1_pairwise", None)},
-                           "mean pairwise distance", f"Diversity with fixed σ(μ_z) = {fixed:g}")
-    made["figS1"] = "figS1_fixed_sigma_diversity.png"
+    spread = (np.asarray(agg["return_pct_expert_mean"]["std"]) if agg["return_pct_expert_mean"]["n"] > 1 else None)
+    key, stem = ("figS2", "figS2_fixed_sigma_return") if fixed else ("fig3b", "fig3b_return_and_height_std")
+    figures.return_and_height_std(fname(key, stem), x, _return_pct(on),
+                                  _series(agg, "base_height_std", on["base_height_std"]), spread, xlabel=sw["xlabel"],
+                                  title_suffix=" (fixed σ)" if fixed else "")
 
-  if main.log:
-    steps = np.asarray([r["outer_step"] for r in main.log])
-    sig = np.asarray([r["sigma_mu"] for r in main.log], np.float64)
-    phi = np.asarray([r["phi_kl"] for r in main.log], np.float64)
-    if sig.ndim == 3 and sig.shape[1] == e_count:
-      figures.over_training(fig_dir / "fig4a_sigma_mu.png", steps, sig, eps, "σ(μ_z) (weight on imitation)",
-                            "Lagrange multipliers σ(μ_z) over training" + tag, hline=1.0)
-      made["fig4a"] = "fig4a_sigma_mu.png"
+  if res.log:
+    steps = np.asarray([r["outer_step"] for r in res.log])
+    sig = np.asarray([r["sigma_mu"] for r in res.log], np.float64)
+    phi = np.asarray([r["phi_kl"] for r in res.log], np.float64)
+    titles = [panel_title(i) for i in range(e_count)]
+    if not fixed and sig.ndim == 3 and sig.shape[1] == e_count:
+      figures.over_training(fname("fig4a", "fig4a_sigma_mu"), steps, sig, titles, "σ(μ_z) (weight on imitation)",
+                            "Lagrange multipliers σ(μ_z) over training", hline=1.0)
     if phi.ndim == 3 and phi.shape[1] == e_count:
-      figures.over_training(fig_dir / "fig4b_phi_minus_eps.png", steps, phi - eps[None, :, None], eps,
-                            "φ_z − ε (KL to expert minus bound)",
-                            "Constraint slack φ_z − ε over training (> 0: violated)" + tag, hline=0.0)
-      made["fig4b"] = "fig4b_phi_minus_eps.png"
+      if np.all(np.isfinite(eps)):
+        figures.over_training(fname("fig4b", "fig4b_phi_minus_eps"), steps, phi - eps[None, :, None], titles,
+                              "φ_z − ε (KL to expert minus bound)",
+                              "Constraint slack φ_z − ε over training (> 0: violated)", hline=0.0)
+      else:
+        figures.over_training(fname("fig4b", "fig4b_phi"), steps, phi, titles, "φ_z (KL to expert)",
+                              "KL estimate φ_z = E[η_z log(η_z/η_E)] over training")
 
-  obst = main.summary["obstacle"]
-  if obst:
-    header, rows = obstacle_rows(main.summary)
-    figures.table(fig_dir / "obstacle_table.png", header, rows, "Obstacle: success rate (episodes passing the box)")
-    made["obstacle"] = "obstacle_table.png"
+  if res.summary["obstacle"]:
+    header, rows = obstacle_rows(res.summary)
+    figures.table(fname("obstacle", "obstacle_table"), header, rows,
+                  "Obstacle: success rate (episodes passing the box), 95% Wilson CI")
   return made
 
 
@@ -664,37 +699,44 @@ def obstacle_rows(summary: dict) -> tuple[list[str], list[list[str]]]:
   header = ["policy"] + [f"box {h} m" for h in hs]
   fmt = lambda r: f"{100 * r['mean']:.0f}% [{100 * r['ci95'][0]:.0f}, {100 * r['ci95'][1]:.0f}]"
   rows = [["SMODICE expert"] + [fmt(obst["results"][h]["expert"]) for h in hs]]
-  for e, ev in enumerate(summary["epsilon"]):
+  for e, lab in enumerate(summary["sweep"]["labels"]):
     for z in range(summary["num_skills"]):
-      rows.append([f"ε={ev:g} skill {z}"] + [fmt(obst["results"][h]["skills"][e][z]) for h in hs])
+      rows.append([f"{lab} skill {z}"] + [fmt(obst["results"][h]["skills"][e][z]) for h in hs])
   return header, rows
 
 
-def video_eps_indices(spec: str, eps: np.ndarray) -> list[int]:
+def video_entry_indices(spec: str, values: np.ndarray) -> list[int]:
+  """Sweep entries that get per-skill videos (see EvalConfig.video_epsilons)."""
   if spec == "max":
-    return [int(np.argmax(eps))]
+    return [int(np.argmax(values))]
   if spec == "all":
-    return list(range(len(eps)))
+    return list(range(len(values)))
   try:
-    want = [float(x) for x in spec.split(",") if x.strip()]
+    want = [float(v) for v in spec.split(",") if v.strip()]
   except ValueError as e:
     raise UserError(f"--video-epsilons {spec!r}: expected max, all or comma-separated numbers") from e
   out = []
   for w in want:
-    hit = np.flatnonzero(np.isclose(eps, w))
+    hit = np.flatnonzero(np.isclose(values, w))
     if not hit.size:
-      raise UserError(f"--video-epsilons: ε = {w:g} is not in this run's sweep {eps.tolist()}")
+      raise UserError(f"--video-epsilons: {w:g} is not in this run's sweep {np.asarray(values).tolist()}")
     out.append(int(hit[0]))
   return out
 
 
-def make_videos(main: RunResult, cfg: EvalConfig, vid_dir: Path) -> list[str]:
-  """Per-skill clips for the chosen ε, the SMODICE expert, a strip tiling them; an obstacle strip per height."""
+def _file_label(label: str) -> str:
+  return label.replace("ε=", "eps").replace("σ=", "sigma")
+
+
+def make_videos(res: RunResult, cfg: EvalConfig, vid_dir: Path) -> list[str]:
+  """Per-skill clips for the chosen sweep entries, the SMODICE expert, a strip tiling expert + skills, and an
+  obstacle strip per box height (most diverse entry). Frames are the rollout's episode 0 of each policy."""
   from doi_jax import video
-  eps = np.asarray(main.summary["epsilon"])
-  z_count = main.summary["num_skills"]
-  ex = len(eps) * z_count
-  steps = min(cfg.video_steps, main.qpos.shape[1])
+  sw = res.summary["sweep"]
+  values, labels = np.asarray(sw["values"]), sw["labels"]
+  z_count = res.summary["num_skills"]
+  ex = len(values) * z_count
+  steps = min(cfg.video_steps, res.qpos.shape[1])
   ext = cfg.video_format
   made = []
 
@@ -702,27 +744,23 @@ def make_videos(main: RunResult, cfg: EvalConfig, vid_dir: Path) -> list[str]:
     raw = video.render_clips(qpos[ids, :steps], cfg.render_height, cfg.render_width, obstacle_height)
     return [video.label(c, n) for c, n in zip(raw, names)]
 
-  exp_clip = clips_for(main.qpos, [ex], ["SMODICE expert"])[0]
-  video.write_video(vid_dir / f"expert.{ext}", exp_clip)
-  made.append(f"expert.{ext}")
-  for e in video_eps_indices(cfg.video_epsilons, eps):
+  def write(name, frames):
+    video.write_video(vid_dir / name, frames)
+    made.append(name)
+
+  exp_clip = clips_for(res.qpos, [ex], ["SMODICE expert"])[0]
+  write(f"expert.{ext}", exp_clip)
+  for e in video_entry_indices(cfg.video_epsilons, values):
     ids = [e * z_count + z for z in range(z_count)]
-    names = [f"eps={eps[e]:g} skill {z}" for z in range(z_count)]
-    clips = clips_for(main.qpos, ids, names)
+    clips = clips_for(res.qpos, ids, [f"{labels[e]} skill {z}" for z in range(z_count)])
     for z, c in enumerate(clips):
-      name = f"eps{eps[e]:g}_skill{z}.{ext}"
-      video.write_video(vid_dir / name, c)
-      made.append(name)
-    name = f"eps{eps[e]:g}_all_skills.{ext}"
-    video.write_video(vid_dir / name, video.tile([exp_clip] + clips))
-    made.append(name)
-  e_max = int(np.argmax(eps))
-  for h, qpos in main.obstacle_qpos.items():
+      write(f"{_file_label(labels[e])}_skill{z}.{ext}", c)
+    write(f"{_file_label(labels[e])}_all_skills.{ext}", video.tile([exp_clip] + clips))
+  e_max = int(np.argmax(values))
+  for h, qpos in res.obstacle_qpos.items():
     ids = [ex] + [e_max * z_count + z for z in range(z_count)]
-    names = ["SMODICE expert"] + [f"eps={eps[e_max]:g} skill {z}" for z in range(z_count)]
-    name = f"obstacle{h:g}_all_skills.{ext}"
-    video.write_video(vid_dir / name, video.tile(clips_for(qpos, ids, names, obstacle_height=h)))
-    made.append(name)
+    names = ["SMODICE expert"] + [f"{labels[e_max]} skill {z}" for z in range(z_count)]
+    write(f"obstacle{h:g}_all_skills.{ext}", video.tile(clips_for(qpos, ids, names, obstacle_height=h)))
   return made
 
 
@@ -734,105 +772,136 @@ def _ci(x: dict | None, scale: float = 1.0, digits: int = 2) -> str:
   return f"{scale * m:.{digits}f} [{scale * lo:.{digits}f}, {scale * hi:.{digits}f}]"
 
 
-def write_report(path: Path, main: RunResult, agg: dict, figs: dict[str, str], videos: list[str], argv: list[str],
-                 out_dir: Path) -> None:
-  s = main.summary
-  eps = s["epsilon"]
-  rel = lambda p: os.path.relpath(p, out_dir)
-  L = [f"# Evaluation of `{s['run']}`", ""]
-  L += [f"- ε sweep: {', '.join(f'{e:g}' for e in eps)}; {s['num_skills']} skills; "
-        f"{s['offline']['num_rows']} offline transitions; dataset env: `{s.get('env')}`"]
-  if s.get("fixed_sigma") is not None:
-    L.append(f"- variant: fixed σ(μ_z) = {s['fixed_sigma']:g} (Supplementary D)")
-  if s["online"]:
-    on = s["online"]
-    L.append(f"- Monte Carlo in MJX: {on['episodes']} episodes × {s['episode_length']} steps per policy, "
-             f"γ = {s['gamma']}, env settings {s['env_settings']}")
-  else:
-    L.append("- **No simulation**: " + "; ".join(n for n in s["notes"] if "simulator" in n) if any(
-        "simulator" in n for n in s["notes"]) else "- No simulation.")
-  if agg["l1_pairwise"]["n"] > 1:
-    L.append(f"- seeds aggregated (mean ± std): {', '.join(f'`{r}`' for r in agg['runs'])}")
-  for n in s["notes"]:
-    if "simulator" not in n:
-      L.append(f"- note: {n}")
-  L += ["", "## Commands", "", "```"]
-  tc = s.get("train_command")
-  if tc:
-    L.append(tc if isinstance(tc, str) else "doi train " + " ".join(shlex.quote(str(a)) for a in tc))
-  L.append("doi eval " + " ".join(shlex.quote(a) for a in argv))
-  L += ["```", "", "## Offline diversity (ratios η_z over D_O)", "",
-        "| ε | mean pairwise E\\|η_zi − η_zj\\| | " + " | ".join(f"median η, skill {z}" for z in
-                                                               range(s["num_skills"])) + " |",
-        "|---|---|" + "---|" * s["num_skills"]]
-  for e, ev in enumerate(eps):
-    l1 = agg["l1_pairwise"]
+def _fig(figs: dict[str, str], key: str, caption: str) -> list[str]:
+  return ["", f"![{caption}](figures/{figs[key]})", "", f"*{caption}*"] if key in figs else []
+
+
+def report_sections(s: dict, agg: dict, figs: dict[str, str]) -> list[str]:
+  """Markdown tables and figures of one evaluated run (offline, online, obstacle, training dynamics)."""
+  sw = s["sweep"]
+  labels, z_count = sw["labels"], s["num_skills"]
+  L = ["", "### Offline diversity (ratios η_z over D_O)", "",
+       "| entry | mean pairwise E\\|η_zi − η_zj\\| | " + " | ".join(f"median η, skill {z}" for z in range(z_count))
+       + " |", "|---|---|" + "---|" * z_count]
+  l1 = agg["l1_pairwise"]
+  for e, lab in enumerate(labels):
     l1s = f"{l1['mean'][e]:.3f}" + (f" ± {l1['std'][e]:.3f}" if l1["n"] > 1 else "")
-    L.append(f"| {ev:g} | {l1s} | " + " | ".join(f"{q['q50']:.3g}" for q in s["offline"]["eta_per_skill"][e]) + " |")
+    L.append(f"| {lab} | {l1s} | " + " | ".join(f"{q['q50']:.3g}" for q in s["offline"]["eta_per_skill"][e]) + " |")
+  q = s["offline"]["eta_expert"]
+  L.append(f"\nExpert ratios η_E: median {q['q50']:.3g}, 5–95% [{q['q05']:.3g}, {q['q95']:.3g}], max {q['max']:.3g}.")
   bs = s["offline"].get("behaviour_share")
   if bs:
-    L += ["", f"Share of each skill's ratio mass on the data's behaviours ({bs['by']}; rows sum to 1):", "",
-          "| ε | skill | " + " | ".join(f"{bs['by'].split('/')[1]} {b}" for b in bs["labels"]) + " |",
+    key = bs["by"].split("/")[1]
+    L += ["", f"Share of each skill's ratio mass on the data's behaviours ({bs['by']}; each row sums to 1):", "",
+          "| entry | skill | " + " | ".join(f"{key} {b}" for b in bs["labels"]) + " |",
           "|---|---|" + "---|" * len(bs["labels"])]
-    for e, ev in enumerate(eps):
-      for z in range(s["num_skills"]):
-        L.append(f"| {ev:g} | {z} | " + " | ".join(f"{v:.2f}" for v in bs["share"][e][z]) + " |")
-  for key, cap in (("fig2a", "Fig. 2a — η_z distributions per skill"), ("fig2b", "Fig. 2b — ℓ1 distance vs ε")):
-    if key in figs:
-      L += ["", f"![{cap}](figures/{figs[key]})"]
+    for e, lab in enumerate(labels):
+      for z in range(z_count):
+        L.append(f"| {lab} | {z} | " + " | ".join(f"{v:.2f}" for v in bs["share"][e][z]) + " |")
+  L += _fig(figs, "fig2a", "Fig. 2a — distribution of η_z over D_O per skill (smallest vs largest sweep entry)")
+  L += _fig(figs, "fig2b", "Fig. 2b — mean pairwise ℓ1 distance of the skills' ratios vs ε")
+  L += _fig(figs, "figS1", "Fig. S1 — diversity (ℓ1 of η, SR distance) vs fixed σ(μ_z)")
 
-  if s["online"]:
-    on = s["online"]
+  on = s["online"]
+  if on:
     ex = on["expert"]
-    L += ["", "## Online (Monte Carlo in MJX; 95% CIs in brackets)", "",
-          f"SMODICE expert: return {_ci(ex['return'])}, |vx − command| {_ci(ex['vel_err'], digits=3)} m/s, base height "
-          f"{_ci(ex['base_height'], digits=3)} m, fall rate {_ci(ex['fall_rate'], 100, 0)} %."]
+    L += ["", "### Online (Monte Carlo in MJX; 95% CIs in brackets)", "",
+          f"SMODICE expert π_E: return {_ci(ex['return'])}, |vx − command| {_ci(ex['vel_err'], digits=3)} m/s, base "
+          f"height {_ci(ex['base_height'], digits=3)} m, fall rate {_ci(ex['fall_rate'], 100, 0)} % "
+          f"({ex['return']['n']} episodes)."]
     if on["data_expert_return"]:
-      L.append(f"Data expert (infos/is_expert episodes of D_O): return {_ci(on['data_expert_return'])} "
-               f"({on['data_expert_return']['n']} episodes).")
-    L += ["", "| ε | skill | return | % SMODICE expert | % data expert | \\|vx − cmd\\| (m/s) | base height (m) | "
+      d = on["data_expert_return"]
+      L.append(f"\nData expert (episodes of D_O with infos/is_expert): return {_ci(d)} ({d['n']} episodes).")
+    L += ["", "| entry | skill | return | % SMODICE expert | % data expert | \\|vx − cmd\\| (m/s) | base height (m) | "
           "fall rate (%) |", "|---|---|---|---|---|---|---|---|"]
-    for e, ev in enumerate(eps):
+    for e, lab in enumerate(labels):
       for z, r in enumerate(on["skills"][e]):
-        L.append(f"| {ev:g} | {z} | {_ci(r['return'])} | {_ci(r['return_pct_expert'], digits=0)} | "
+        L.append(f"| {lab} | {z} | {_ci(r['return'])} | {_ci(r['return_pct_expert'], digits=0)} | "
                  f"{_ci(r['return_pct_data_expert'], digits=0)} | {_ci(r['vel_err'], digits=3)} | "
                  f"{_ci(r['base_height'], digits=3)} | {_ci(r['fall_rate'], 100, 0)} |")
-    L += ["", "| ε | mean pairwise ‖ψ_zi − ψ_zj‖₂ | std over skills of base height (m) | mean return % expert |",
-          "|---|---|---|---|"]
-    for e, ev in enumerate(eps):
-      L.append(f"| {ev:g} | {_ci(on['sr_distance'][e], digits=3)} | {_ci(on['base_height_std'][e], digits=4)} | "
+    L += ["", "| entry | mean pairwise ‖ψ_zi − ψ_zj‖₂ | std over skills of mean base height (m) | "
+          "mean over skills of return % expert |", "|---|---|---|---|"]
+    for e, lab in enumerate(labels):
+      L.append(f"| {lab} | {_ci(on['sr_distance'][e], digits=3)} | {_ci(on['base_height_std'][e], digits=4)} | "
                f"{on['return_pct_expert_mean'][e]:.0f} |")
-    for key, cap in (("fig3a", "Fig. 3a — SR distance vs ε"), ("fig3b", "Fig. 3b — return % and base-height std")):
-      if key in figs:
-        L += ["", f"![{cap}](figures/{figs[key]})"]
+    if agg["l1_pairwise"]["n"] > 1 and "sr_distance" in agg:
+      L += ["", f"Across {agg['l1_pairwise']['n']} seeds (mean ± std):", "",
+            "| entry | ℓ1 of η | SR distance | return % expert | base-height std (m) |", "|---|---|---|---|---|"]
+      for e, lab in enumerate(labels):
+        c = [f"{agg[k]['mean'][e]:.3g} ± {agg[k]['std'][e]:.2g}" for k in SEED_KEYS]
+        L.append(f"| {lab} | " + " | ".join(c) + " |")
+    L += _fig(figs, "fig3a", "Fig. 3a — mean pairwise distance of successor representations ψ_z vs ε")
+    L += _fig(figs, "fig3b", "Fig. 3b — return as % of the SMODICE expert, and std over skills of mean base height")
+    L += _fig(figs, "figS2", "Fig. S2 — return % and base-height std vs fixed σ(μ_z)")
 
   if s["obstacle"]:
     header, rows = obstacle_rows(s)
-    L += ["", "## Obstacle (success rate, 95% Wilson CI)", "", "| " + " | ".join(header) + " |",
+    L += ["", "### Obstacle (success rate, 95% Wilson CI)", "", "| " + " | ".join(header) + " |",
           "|" + "---|" * len(header)]
     L += ["| " + " | ".join(r) + " |" for r in rows]
-    for h, res in s["obstacle"]["results"].items():
-      rb = ", ".join(f"ε={eps[e]:g} skill {z}" for e, z in res["robust"]) or "none"
-      L.append(f"\nRobust at {h} m (success ≥ {100 * s['obstacle']['threshold']:.0f}%): {rb}; SMODICE expert "
-               f"{100 * res['expert']['mean']:.0f}%.")
-    if "obstacle" in figs:
-      L += ["", f"![Obstacle table](figures/{figs['obstacle']})"]
+    for h, r in s["obstacle"]["results"].items():
+      rb = ", ".join(f"{labels[e]} skill {z}" for e, z in r["robust"]) or "none"
+      L.append(f"\nRobust at {h} m (success ≥ {100 * s['obstacle']['threshold']:.0f}%): {rb}. SMODICE expert: "
+               f"{100 * r['expert']['mean']:.0f}%.")
+    L += _fig(figs, "obstacle", "Obstacle success table")
 
-  L += ["", "## Training dynamics"]
+  L += ["", "### Training dynamics"]
   if "fig4a" in figs or "fig4b" in figs:
-    for key, cap in (("fig4a", "Fig. 4a — σ(μ_z) over training"), ("fig4b", "Fig. 4b — φ_z − ε over training")):
-      if key in figs:
-        L += ["", f"![{cap}](figures/{figs[key]})"]
+    L += _fig(figs, "fig4a", "Fig. 4a — σ(μ_z) over training, per ε (ε = 0 should pin σ → 1)")
+    L += _fig(figs, "fig4b", "Fig. 4b — φ_z − ε over training (ε ∈ {1, 2}: φ_z should hover near ε)")
   else:
-    L += ["", "RUN/metrics.jsonl has no σ(μ)/φ records: no Fig. 4."]
-  for key in ("figS1", "figS2"):
-    if key in figs:
-      L += ["", f"![{key}](figures/{figs[key]})"]
+    L += ["", "metrics.jsonl has no σ(μ)/φ records: no Fig. 4."]
+  return L
+
+
+def write_report(path: Path, main: RunResult, agg: dict, figs: dict[str, str], videos: list[str], argv: list[str],
+                 fs: tuple[RunResult, dict, dict[str, str]] | None = None) -> None:
+  """RUN/report.md: setup, the commands, every table and figure, the videos."""
+  s = main.summary
+  sw = s["sweep"]
+  L = [f"# Evaluation of `{s['run']}`", ""]
+  L.append(f"- sweep: {', '.join(sw['labels'])}; {s['num_skills']} skills; {s['offline']['num_rows']} offline "
+           f"transitions; dataset env `{s.get('env')}`" + (f"; data `{s['data']}`" if s.get("data") else ""))
+  if s["online"]:
+    L.append(f"- Monte Carlo in MJX: {s['online']['episodes']} episodes × {s['episode_length']} steps per policy "
+             f"(every sweep entry × skill, and the SMODICE expert), γ = {s['gamma']} for ψ_z, env settings "
+             f"`{json.dumps(s['env_settings'])}`")
+  for n in s["notes"]:
+    L.append(("- **No simulation**: " if "simulator" in n else "- note: ") + n)
+  if agg["l1_pairwise"]["n"] > 1:
+    L.append(f"- seeds aggregated (mean ± std): {', '.join(f'`{r}`' for r in agg['runs'])}")
+  L += ["", "## Commands", "", "```"]
+  for r in [main] + ([fs[0]] if fs else []):
+    tc = r.summary.get("train_command")
+    if tc:
+      L.append(tc if isinstance(tc, str) else "doi train " + " ".join(shlex.quote(str(a)) for a in tc))
+  L.append("doi eval " + " ".join(shlex.quote(a) for a in argv))
+  L += ["```", "", "## Results"]
+  L += report_sections(s, agg, figs)
+  if fs:
+    L += ["", f"## Fixed σ(μ_z) companion run `{fs[0].summary['run']}` (Supplementary D)"]
+    L += report_sections(fs[0].summary, fs[1], fs[2])
   if videos:
-    L += ["", "## Videos", ""] + [f"- [{v}](videos/{v})" for v in videos]
-  L += ["", f"Numbers: [eval.json]({rel(out_dir / 'eval.json')})", ""]
+    L += ["", "## Videos", "", "Episode 0 of each policy in the Monte Carlo rollout (50 fps); `*_all_skills` tiles the "
+          "SMODICE expert and every skill side by side.", ""] + [f"- [{v}](videos/{v})" for v in videos]
+  L += ["", "All numbers: [eval.json](eval.json)", ""]
   with atomic_path(path, suffix=".md") as tmp:
     tmp.write_text("\n".join(L))
+
+
+def _json_clean(x: Any) -> Any:
+  """NaN/inf → None, so eval.json is strict JSON."""
+  if isinstance(x, float):
+    return x if np.isfinite(x) else None
+  if isinstance(x, dict):
+    return {k: _json_clean(v) for k, v in x.items()}
+  if isinstance(x, (list, tuple)):
+    return [_json_clean(v) for v in x]
+  if isinstance(x, np.ndarray):
+    return _json_clean(x.tolist())
+  if isinstance(x, np.generic):
+    return _json_clean(x.item())
+  return x
 
 
 def _set_gl_backend() -> None:
@@ -848,45 +917,59 @@ def _set_gl_backend() -> None:
   os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 
 
+def _evaluate_group(run: Path, seeds: list[Path], cfg: EvalConfig, data_dir: Path | None
+                    ) -> tuple[RunResult, list[RunResult], dict]:
+  main = evaluate_run(run, cfg, data_dir)
+  results = [main]
+  for s in seeds:
+    s_data = data_dir if cfg.data else (data_dir_of(cfg, read_config(s)) or data_dir)
+    results.append(evaluate_run(s, dataclasses.replace(cfg, no_video=True), s_data))
+  return main, results, aggregate(results)
+
+
 def main(argv: list[str] | None = None) -> int:
   argv = list(sys.argv[1:] if argv is None else argv)
   cfg = parse(argv)
   run = _check_run_dir(cfg.run)
   out_dir = Path(cfg.out) if cfg.out else run
   _set_gl_backend()
-  config = read_config(run)
-  data_dir = data_dir_of(cfg, config)
+  data_dir = data_dir_of(cfg, read_config(run))
   seed_runs = resolve_seed_runs(run, cfg.seeds)
   for s in seed_runs:
     _check_run_dir(s)
+  fs_run = None
+  if cfg.fixed_sigma_run:
+    fs_run = _check_run_dir(cfg.fixed_sigma_run)
+    if sweep_of(load_ratios(fs_run), read_config(fs_run))["axis"] != "fixed_sigma":
+      raise UserError(f"--fixed-sigma-run {fs_run}: that run sweeps ε, not a fixed σ(μ_z) (train it with "
+                      "--fixed-sigma ...)")
 
-  main_res = evaluate_run(run, cfg, data_dir)
-  results = [main_res]
-  for s in seed_runs:
-    s_cfg = read_config(s)
-    s_data = Path(cfg.data) if cfg.data else data_dir_of(dataclasses.replace(cfg, data=None), s_cfg) or data_dir
-    results.append(evaluate_run(s, dataclasses.replace(cfg, no_video=True), s_data))
-  agg = aggregate(results)
-
+  main_res, results, agg = _evaluate_group(run, seed_runs, cfg, data_dir)
   fig_dir = out_dir / "figures"
   figs = make_figures(main_res, agg, fig_dir)
+  fs = None
+  if fs_run is not None:
+    fs_data = data_dir if cfg.data else (data_dir_of(cfg, read_config(fs_run)) or data_dir)
+    fs_res, _, fs_agg = _evaluate_group(fs_run, [], dataclasses.replace(cfg, no_video=True), fs_data)
+    fs = (fs_res, fs_agg, make_figures(fs_res, fs_agg, fig_dir, prefix="fixed_sigma_"))
+
   videos: list[str] = []
   if not cfg.no_video and main_res.qpos is not None:
     t0 = time.time()
     videos = make_videos(main_res, cfg, out_dir / "videos")
     _log(f"{len(videos)} videos in {time.time() - t0:.1f} s")
-  elif main_res.qpos is None:
-    main_res.summary["notes"].append("no videos: nothing was simulated")
 
   report = {
       **main_res.summary,
       "seeds": {"runs": [r.summary for r in results[1:]], "aggregate": agg},
+      "fixed_sigma_run": None if fs is None else {**fs[0].summary, "figures": fs[2]},
       "figures": figs, "videos": videos,
       "eval_config": configs.to_dict(cfg), "command": "doi eval " + " ".join(shlex.quote(a) for a in argv),
   }
-  write_json(out_dir / "eval.json", report)
-  write_report(out_dir / "report.md", main_res, agg, figs, videos, argv, out_dir)
-  _log(f"wrote {out_dir / 'eval.json'}, {len(figs)} figures, {len(videos)} videos, {out_dir / 'report.md'}")
+  write_json(out_dir / "eval.json", _json_clean(report))
+  write_report(out_dir / "report.md", main_res, agg, figs, videos, argv, fs)
+  n_figs = len(figs) + (len(fs[2]) if fs else 0)
+  _log(f"wrote {out_dir / 'eval.json'}, {n_figs} figures, {len(videos)} videos, {out_dir / 'report.md'}")
   return 0
 
 

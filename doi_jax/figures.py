@@ -35,6 +35,13 @@ def _save(fig, path: str | os.PathLike) -> Path:
   return path
 
 
+def _yerr(m, lo, hi) -> np.ndarray:
+  """Error-bar lengths [2, E] from an interval (never negative, NaN-safe)."""
+  m = np.asarray(m, np.float64)
+  return np.nan_to_num(np.stack([np.maximum(m - np.asarray(lo, np.float64), 0.0),
+                                 np.maximum(np.asarray(hi, np.float64) - m, 0.0)]))
+
+
 def eps_label(eps: float) -> str:
   """How ε is named in legends: ε = 0 is the skill-conditioned SMODICE† (σ(μ) pinned to 1)."""
   return "ε = 0 (SMODICE†)" if float(eps) == 0.0 else f"DOI, ε = {eps:g}"
@@ -81,7 +88,7 @@ def versus_epsilon(path, eps: Sequence[float], series: Mapping[str, Mapping[str,
     m = np.asarray(s["mean"], np.float64)
     if "lo" in s and "hi" in s:
       lo, hi = np.asarray(s["lo"], np.float64), np.asarray(s["hi"], np.float64)
-      ax.errorbar(x, m, yerr=[m - lo, hi - m], marker="o", capsize=4, label=name, color=SKILL_COLOURS(i))
+      ax.errorbar(x, m, yerr=_yerr(m, lo, hi), marker="o", capsize=4, label=name, color=SKILL_COLOURS(i))
     else:
       ax.plot(x, m, marker="o", label=name, color=SKILL_COLOURS(i))
   ax.set_xlabel(xlabel)
@@ -90,6 +97,29 @@ def versus_epsilon(path, eps: Sequence[float], series: Mapping[str, Mapping[str,
   ax.set_xticks(x)
   ax.grid(alpha=0.3)
   ax.legend(fontsize=8)
+  return _save(fig, path)
+
+
+def panels(path, x: Sequence[float], specs: Sequence[tuple[str, str, Mapping[str, Mapping[str, Sequence[float]]]]],
+           xlabel: str, title: str) -> Path:
+  """Side-by-side `versus_epsilon` panels sharing the x axis: `specs` = [(ylabel, panel title, series), ...]."""
+  fig, axes = plt.subplots(1, len(specs), figsize=(5.2 * len(specs), 3.8), squeeze=False, layout="constrained")
+  xs = np.asarray(x, np.float64)
+  for ax, (ylabel, ptitle, series) in zip(axes[0], specs):
+    for i, (name, s) in enumerate(series.items()):
+      m = np.asarray(s["mean"], np.float64)
+      if "lo" in s and "hi" in s:
+        ax.errorbar(xs, m, yerr=_yerr(m, s["lo"], s["hi"]), marker="o", capsize=4,
+                    label=name, color=SKILL_COLOURS(i))
+      else:
+        ax.plot(xs, m, marker="o", label=name, color=SKILL_COLOURS(i))
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(ptitle)
+    ax.set_xticks(xs)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+  fig.suptitle(title)
   return _save(fig, path)
 
 
@@ -121,7 +151,7 @@ def return_and_height_std(path, eps: Sequence[float], return_pct: np.ndarray, he
   m = np.asarray(height_std["mean"], np.float64)
   if "lo" in height_std and "hi" in height_std:
     lo, hi = np.asarray(height_std["lo"]), np.asarray(height_std["hi"])
-    a2.errorbar(x, m, yerr=[m - lo, hi - m], marker="o", capsize=4, color="tab:purple")
+    a2.errorbar(x, m, yerr=_yerr(m, lo, hi), marker="o", capsize=4, color="tab:purple")
   else:
     a2.plot(x, m, marker="o", color="tab:purple")
   a2.set_xlabel(xlabel)
@@ -132,11 +162,10 @@ def return_and_height_std(path, eps: Sequence[float], return_pct: np.ndarray, he
   return _save(fig, path)
 
 
-def over_training(path, steps: np.ndarray, values: np.ndarray, eps: Sequence[float], ylabel: str, title: str,
+def over_training(path, steps: np.ndarray, values: np.ndarray, titles: Sequence[str], ylabel: str, title: str,
                   hline: float | Sequence[float] | None = None) -> Path:
-  """Fig. 4a / 4b. `values [T, E, Z]` against outer step `steps [T]`; one panel per ε, one line per skill.
-
-  `hline`: a reference line per panel (a number, or one per ε).
+  """Fig. 4a / 4b. `values [T, E, Z]` against outer step `steps [T]`; one panel per sweep entry (titled by
+  `titles [E]`, e.g. `eps_label(ε)`), one line per skill. `hline`: a reference line (a number, or one per panel).
   """
   v = np.asarray(values, np.float64)
   e_count, z_count = v.shape[1], v.shape[2]
@@ -148,7 +177,7 @@ def over_training(path, steps: np.ndarray, values: np.ndarray, eps: Sequence[flo
     if hline is not None:
       h = hline if np.isscalar(hline) else hline[e]
       ax.axhline(h, color="grey", ls="--", lw=1)
-    ax.set_title(eps_label(eps[e]))
+    ax.set_title(titles[e])
     ax.set_xlabel("outer step (DOI iteration)")
     ax.grid(alpha=0.3)
   axes[0, 0].set_ylabel(ylabel)

@@ -167,7 +167,9 @@ def bootstrap_ci95(stat: Callable[[np.ndarray], float], samples, n_boot: int = 2
     boots[k] = stat(np.take_along_axis(samples, idx.reshape(idx.shape + (1,) * (samples.ndim - 2)), axis=1)
                     .mean(axis=1))
   q_lo, q_hi = np.quantile(boots, [0.025, 0.975])
-  return {"value": value, "ci95": [float(max(0.0, 2 * value - q_hi)), float(2 * value - q_lo)], "n": int(b)}
+  lo, hi = max(0.0, 2 * value - q_hi), 2 * value - q_lo
+  # A skewed bootstrap can leave the estimate outside [lo, hi]; an interval always contains its estimate.
+  return {"value": value, "ci95": [float(min(lo, value)), float(max(hi, value))], "n": int(b)}
 
 
 def aggregate_seeds(values) -> dict:
