@@ -60,6 +60,8 @@ class DOIConfig:
   """|μ_z| ≤ mu_clip (σ within 4.5e-5 of 0 or 1), so μ can always come back."""
   gp_weight: float = 10.0
   """λ_gp of the classifier's WGAN-GP gradient penalty (SMODICE: 10)."""
+  gp_warmup: float = 0.1
+  """Share of classifier_steps over which λ_gp ramps up from 0 (lets BCE fix the logit's sign first)."""
   disdain_members: int = 8
   """M: discriminators in the DISDAIN ensemble (1 = no bonus)."""
   disdain_scale: float = 1.0

@@ -207,12 +207,15 @@ class Trainer:
     es = self.init_expert(k0)
     b = cfg.batch_size
 
-    def cls_batch(k):
+    warm = int(cfg.gp_warmup * cfg.classifier_steps)
+
+    def cls_batch(k, i):
       ke, ko = jax.random.split(k)
       return {"expert": data.expert_proj[self.sample(ke, data.expert_proj.shape[0], b)],
-              "offline": data.proj[self.sample(ko, self.num_rows, b)]}
+              "offline": data.proj[self.sample(ko, self.num_rows, b)],
+              "gp_scale": classifier.gp_schedule(1.0, warm, i)}
     cls, m_cls = self._scan_log(self.steps["classifier"], es.classifier, cls_batch, k1,
-                                cfg.classifier_steps)
+                                cfg.classifier_steps, with_index=True)
     es = es.replace(classifier=cls)
     r_e = self.expert_reward(es, data)
     val, m_val = self._scan_log(self.steps["expert_value"], es.value,
@@ -230,12 +233,13 @@ class Trainer:
                "expert_value/loss": m_val["loss"], "expert_policy/loss": m_pol["loss"]}
     return es, metrics, log_eta_e
 
-  def _scan_log(self, step, learner, make_batch, key, num_steps):
+  def _scan_log(self, step, learner, make_batch, key, num_steps, with_index: bool = False):
     """Like scan_steps but keeps the per-step metrics (the pre-compute logs its curves)."""
-    def body(l, k):
+    def body(l, ki):
+      k, i = ki
       kb, ks = jax.random.split(k)
-      return step(l, make_batch(kb), ks)
-    return jax.lax.scan(body, learner, jax.random.split(key, num_steps))
+      return step(l, make_batch(kb, i) if with_index else make_batch(kb), ks)
+    return jax.lax.scan(body, learner, (jax.random.split(key, num_steps), jnp.arange(num_steps)))
 
   # ---------------------------------------------------------------- DOI
   def init_doi(self, key: jax.Array) -> DOIState:
