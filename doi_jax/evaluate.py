@@ -192,6 +192,29 @@ def read_training_log(run: Path) -> list[dict]:
   return out
 
 
+def train_command(run: Path, config: dict) -> str | None:
+  """The `doi train` command that reproduces RUN: its named config plus every field that differs from it."""
+  if isinstance(config.get("command"), str):
+    return config["command"]
+  if not isinstance(config.get("config"), dict):
+    return None
+  name = config.get("config_name") or "default"
+  parts = ["doi train"]
+  if config.get("data"):
+    parts.append(f"--data {shlex.quote(str(config['data']))}")
+  parts += [f"--config {shlex.quote(name)}", f"--out {shlex.quote(str(run))}"]
+  try:
+    from doi_jax.doi.config import NAMED
+    base = configs.to_dict(NAMED[name]) if name in NAMED else {}
+  except ImportError:
+    base = {}
+  for k, v in config["config"].items():
+    if k in base and base[k] != v:
+      vals = v if isinstance(v, list) else [v]
+      parts.append(f"--{k.replace('_', '-')} " + " ".join(shlex.quote(str(x)) for x in vals))
+  return " ".join(parts)
+
+
 def sweep_of(ratios: dict[str, np.ndarray], config: dict) -> dict:
   """What the run's sweep entries vary: the KL bound ε (DOI), or a fixed σ(μ_z) (Supplementary D, `--fixed-sigma`).
 
@@ -325,7 +348,8 @@ def data_expert_return(offline) -> dict | None:
 def make_rollout(env, act_fn: Callable, num_policies: int, episodes: int, num_steps: int, gamma: float):
   """One jitted `key -> summaries` that runs `num_policies × episodes` episodes of `num_steps` in one `lax.scan`.
 
-  `act_fn(obs [D], policy_id i32[]) -> action [A]` picks the policy by id. The env has no auto-reset: an episode
+  `act_fn(obs [P·B, D]) -> actions [P·B, A]` acts for every env at once, rows grouped by policy (policy p owns rows
+  p·B … p·B + B − 1). The env has no auto-reset: an episode
   that is done is frozen (its state stops changing), and every statistic is masked by `alive` from then on.
   Returns per-episode arrays `[P, B, ...]`: return, length, vel_err, base_height, fell, success, psi `[P, B, F]`,
   and qpos `[P, T, nq]` of episode 0 of each policy (for the videos).
@@ -337,11 +361,10 @@ def make_rollout(env, act_fn: Callable, num_policies: int, episodes: int, num_st
 
   def rollout(key):
     keys = jax.random.split(key, p_count * b_count)
-    pid = jnp.repeat(jnp.arange(p_count, dtype=jnp.int32), b_count)
     state = jax.vmap(env.reset)(keys)
 
     def step(state, _):
-      action = jax.vmap(act_fn)(state.obs, pid)
+      action = act_fn(state.obs)
       nxt = jax.vmap(env.step)(state, action)
       finished = state.done > 0
       # Freeze finished episodes: the env keeps stepping a fallen robot (no auto-reset), which could go non-finite.
@@ -377,20 +400,27 @@ def make_rollout(env, act_fn: Callable, num_policies: int, episodes: int, num_st
   return jax.jit(rollout)
 
 
-def policy_table(trained) -> tuple[Callable, int]:
-  """`act_fn(obs, policy_id)` over all DOI (ε, skill) policies (id = e·Z + z) plus the SMODICE expert (id E·Z)."""
+def policy_table(trained, episodes: int) -> tuple[Callable, int]:
+  """`act_fn(obs [P·B, D]) -> actions [P·B, A]` for all DOI (ε, skill) policies (policy p = e·Z + z) and the SMODICE
+  expert (p = E·Z), each acting on its own B = `episodes` rows. Deterministic actions (tanh of the mean).
+
+  The DOI policies are evaluated as one batched network per ε (vmap over ε, skills as a [Z, B] one-hot grid), not per
+  env: a per-env gather of the parameters would copy the network P·B times every step.
+  """
+  import jax
   import jax.numpy as jnp
-  e_count, z_count = len(trained.epsilons), int(trained.num_skills)
-  expert_id = e_count * z_count
+  e_count, z_count, b = len(trained.epsilons), int(trained.num_skills), int(episodes)
+  p_count = e_count * z_count + 1
+  skills = jnp.broadcast_to(jnp.arange(z_count)[:, None], (z_count, b))
 
-  def act(obs, pid):
-    e = jnp.minimum(pid // z_count, e_count - 1)
-    z = pid % z_count
-    a_doi = trained.policy_apply(obs, e, z)
-    a_exp = trained.expert_apply(obs)
-    return jnp.where(pid == expert_id, a_exp, a_doi)
+  def act(obs):
+    o = obs.reshape((p_count, b) + obs.shape[1:])
+    doi = o[:-1].reshape((e_count, z_count, b) + obs.shape[1:])
+    a_doi = jax.vmap(lambda oe, e: trained.policy_apply(oe, e, skills))(doi, jnp.arange(e_count))
+    a_exp = trained.expert_apply(o[-1])
+    return jnp.concatenate([a_doi.reshape((-1,) + a_doi.shape[3:]), a_exp], axis=0)
 
-  return act, expert_id + 1
+  return act, p_count
 
 
 def make_env(name: str, settings: dict, episode_length: int, obstacle_height: float | None = None):
@@ -500,27 +530,28 @@ def evaluate_run(run: Path, cfg: EvalConfig, data_dir: Path | None) -> RunResult
        f"{z_count} skills")
   summary: dict[str, Any] = {
       "run": str(run), "data": None if data_dir is None else str(data_dir), "epsilon": sweep["epsilon"],
-      "sweep": sweep, "num_skills": int(z_count), "train_command": _find(config, ("command", "argv")),
+      "sweep": sweep, "num_skills": int(z_count), "train_command": train_command(run, config),
       "offline": offline_metrics(ratios, offline), "online": None, "obstacle": None, "notes": [],
   }
   if data_dir is None:
     summary["notes"].append("no dataset folder (neither --data nor a readable RUN/config.json `data`): no data "
                             "expert return and no per-behaviour η shares")
 
-  from doi_jax.train import load_run
-  trained = load_run(run)
-  env_name = trained.env_name or (offline.env_name if offline is not None else None)
+  env_name = _find(config.get("dataset", {}), ("env",)) or (offline.env_name if offline is not None else None)
   summary["env"] = env_name
-  if len(trained.epsilons) != e_count or int(trained.num_skills) != z_count:
-    raise UserError(f"{run}: checkpoint has {len(trained.epsilons)} sweep entries × {trained.num_skills} skills but "
-                    f"ratios.npz has {e_count} × {z_count}")
   result = RunResult(path=run, summary=summary, ratios=ratios, log=log)
-
   if env_name not in SIMULATED_ENVS:
+    # The policies are only needed to act in a simulator: an offline-only evaluation does not load them.
     summary["notes"].append(
         f"dataset env {env_name!r} has no simulator in this project (known: {', '.join(SIMULATED_ENVS)}): offline "
         "metrics and figures only, no Monte Carlo, obstacle test or videos")
     return result
+
+  from doi_jax.train import load_run
+  trained = load_run(run)
+  if len(trained.epsilons) != e_count or int(trained.num_skills) != z_count:
+    raise UserError(f"{run}: checkpoint has {len(trained.epsilons)} sweep entries × {trained.num_skills} skills but "
+                    f"ratios.npz has {e_count} × {z_count}")
 
   import jax
   settings = env_settings(offline, data_dir)
@@ -529,12 +560,12 @@ def evaluate_run(run: Path, cfg: EvalConfig, data_dir: Path | None) -> RunResult
     raise UserError(f"{run}: policies take {trained.obs_dim} observations / give {trained.act_dim} actions but env "
                     f"{env_name} has {env.observation_size} / {env.action_size}")
   num_steps = int(cfg.episode_length or getattr(getattr(env, "config", None), "episode_length", 250))
-  act, p_count = policy_table(trained)
   summary["env_settings"] = dict(settings)
   summary["episode_length"] = num_steps
   summary["gamma"] = cfg.gamma
 
   t0 = time.time()
+  act, p_count = policy_table(trained, cfg.episodes)
   roll = make_rollout(env, act, p_count, cfg.episodes, num_steps, cfg.gamma)
   res = jax.device_get(roll(jax.random.PRNGKey(cfg.seed)))
   _log(f"{run}: {p_count} policies × {cfg.episodes} episodes × {num_steps} steps in {time.time() - t0:.1f} s "
@@ -549,7 +580,8 @@ def evaluate_run(run: Path, cfg: EvalConfig, data_dir: Path | None) -> RunResult
     for h in cfg.obstacle_heights:
       t0 = time.time()
       env_o = make_env("solo12_obstacle", settings, cfg.episode_length, obstacle_height=h)
-      roll_o = make_rollout(env_o, act, p_count, obs_eps, num_steps, cfg.gamma)
+      act_o, _ = policy_table(trained, obs_eps)
+      roll_o = make_rollout(env_o, act_o, p_count, obs_eps, num_steps, cfg.gamma)
       res_o = jax.device_get(roll_o(jax.random.PRNGKey(cfg.seed + 1)))
       summary["obstacle"]["results"][f"{h:g}"] = summarise_obstacle(res_o, e_count, z_count, cfg.robust_threshold)
       result.obstacle_qpos[float(h)] = np.asarray(res_o["qpos"])
@@ -793,7 +825,7 @@ def report_sections(s: dict, agg: dict, figs: dict[str, str]) -> list[str]:
   if bs:
     key = bs["by"].split("/")[1]
     L += ["", f"Share of each skill's ratio mass on the data's behaviours ({bs['by']}; each row sums to 1):", "",
-          "| entry | skill | " + " | ".join(f"{key} {b}" for b in bs["labels"]) + " |",
+          "| entry | skill | " + " | ".join(f"data {key} {b}" for b in bs["labels"]) + " |",
           "|---|---|" + "---|" * len(bs["labels"])]
     for e, lab in enumerate(labels):
       for z in range(z_count):

@@ -145,7 +145,8 @@ def rate_ci95(successes, n: int | None = None) -> dict:
   denom = 1 + z * z / n
   centre = (p + z * z / (2 * n)) / denom
   half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-  return {"mean": p, "ci95": [float(max(0.0, centre - half)), float(min(1.0, centre + half))], "n": n}
+  # min/max: at p = 0 or 1 the Wilson end equals p up to rounding.
+  return {"mean": p, "ci95": [float(max(0.0, min(p, centre - half))), float(min(1.0, max(p, centre + half)))], "n": n}
 
 
 def bootstrap_ci95(stat: Callable[[np.ndarray], float], samples, n_boot: int = 200, seed: int = 0) -> dict:

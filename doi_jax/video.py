@@ -9,6 +9,7 @@ imported; `evaluate.main` does that.
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 from typing import Sequence
 
@@ -20,6 +21,8 @@ from doi_jax.fileio import atomic_path
 def label(frames: np.ndarray, text: str) -> np.ndarray:
   """Writes `text` in the top-left corner of every frame of `frames [T, H, W, 3]` (uint8)."""
   from PIL import Image, ImageDraw  # pillow comes with imageio
+  # PIL's built-in bitmap font has no Greek letters.
+  text = text.replace("ε", "eps").replace("σ", "sigma").encode("ascii", "replace").decode()
   out = np.empty_like(frames)
   for t, f in enumerate(frames):
     im = Image.fromarray(f)
@@ -64,7 +67,9 @@ def write_video(path: str | os.PathLike, frames: np.ndarray, fps: float = 50.0) 
   if frames.ndim != 4 or frames.shape[-1] != 3 or frames.shape[0] == 0:
     raise ValueError(f"write_video expects non-empty [T, H, W, 3] frames, got {frames.shape}")
   frames = frames.astype(np.uint8)
-  with atomic_path(path, suffix=path.suffix) as tmp:
+  with atomic_path(path, suffix=path.suffix) as tmp, warnings.catch_warnings():
+    # imageio-ffmpeg starts ffmpeg with fork+exec; JAX's at-fork warning does not apply to an immediate exec.
+    warnings.filterwarnings("ignore", message="os.fork", category=RuntimeWarning)
     if path.suffix == ".gif":
       imageio.mimsave(tmp, list(frames), duration=1000.0 / fps, loop=0)
     else:

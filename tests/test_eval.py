@@ -1,0 +1,233 @@
+"""`doi eval` and its helpers: the successor representation, the diversity distances, the CIs, videos, and the
+whole command on tiny runs trained with the real `doi train` (synthetic point mass: offline only; Solo12: the MJX
+Monte Carlo path)."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "osmesa")  # before anything imports mujoco
+
+import json
+import shutil
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from doi_jax import evaluate, metrics, video
+from doi_jax.cli import main as cli_main
+from doi_jax.dataset import DatasetWriter
+from doi_jax.errors import UserError
+from doi_jax.synthetic import write_synthetic
+
+# The smallest `doi train` that runs every phase (2 skills, 2 ε, a few steps, 8-unit nets): one compile each.
+TINY_TRAIN = ["--num-skills", "2", "--batch-size", "16", "--outer-steps", "2", "--grad-steps", "2",
+              "--classifier-steps", "5", "--expert-value-steps", "5", "--expert-policy-steps", "5",
+              "--value-hidden", "8", "--policy-hidden", "8", "--disc-hidden", "8", "--classifier-hidden", "8",
+              "--disdain-members", "2", "--checkpoint-every", "2", "--epsilon", "0", "1"]
+
+
+# ------------------------------------------------------------------ successor representation
+@pytest.mark.parametrize("gamma", [0.99, 0.9])
+def test_sr_of_constant_features_is_the_geometric_sum(gamma):
+  """ψ = Σ_t γ^t φ = (1 − γ^T)/(1 − γ)·φ for a constant φ and an episode that runs all T steps."""
+  t_len, b, f = 50, 3, 7
+  phi_const = np.linspace(-1.0, 2.0, f)
+  phi = np.broadcast_to(phi_const, (t_len, b, f))
+  psi = np.asarray(metrics.successor_representation(phi, np.zeros((t_len, b)), gamma))
+  expected = (1 - gamma ** t_len) / (1 - gamma) * phi_const
+  np.testing.assert_allclose(psi, np.broadcast_to(expected, (b, f)), rtol=1e-5)
+
+
+def test_sr_masks_everything_after_done():
+  """An episode that ends on transition k counts φ(s_0) … φ(s_k): (1 − γ^{k+1})/(1 − γ)·φ, whatever comes after."""
+  gamma, t_len = 0.95, 40
+  done = np.zeros((t_len, 3))
+  done[9:, 0] = 1.0     # ends at k = 9 and stays done (a frozen episode)
+  done[24, 1] = 1.0     # ends at k = 24; later steps are not done but must still be masked
+  phi = np.ones((t_len, 3, 2))
+  phi[30:, 1] = 1e6     # garbage after the end must not leak in
+  psi = np.asarray(metrics.successor_representation(phi, done, gamma))
+  geo = lambda n: (1 - gamma ** n) / (1 - gamma)
+  np.testing.assert_allclose(psi[:, 0], [geo(10), geo(25), geo(t_len)], rtol=1e-5)
+  alive = np.asarray(metrics.alive_mask(done))
+  assert alive[:10, 0].all() and not alive[10:, 0].any()
+  assert alive[:25, 1].all() and not alive[25:, 1].any()
+  np.testing.assert_allclose(np.asarray(metrics.masked_time_mean(phi[..., 0], alive))[:2], [1.0, 1.0])
+
+
+def test_sr_is_jittable():
+  import jax
+  f = jax.jit(lambda p, d: metrics.successor_representation(p, d, 0.99))
+  out = f(jnp.ones((5, 2, 3)), jnp.zeros((5, 2)))
+  np.testing.assert_allclose(np.asarray(out), (1 - 0.99 ** 5) / 0.01, rtol=1e-5)
+
+
+# ------------------------------------------------------------------ distances and statistics
+def test_mean_pairwise_l2_on_a_3_4_5_triangle():
+  psi = np.array([[0.0, 0.0], [3.0, 4.0], [0.0, 4.0]])  # pair distances 5, 3, 4
+  assert metrics.mean_pairwise_l2(psi) == pytest.approx(4.0)
+  assert metrics.mean_pairwise_l2(psi[:1]) == 0.0
+
+
+def test_mean_pairwise_l1_by_hand_and_chunked():
+  eta = np.array([[1.0, 1.0, 1.0, 1.0],
+                  [0.0, 2.0, 0.0, 2.0],
+                  [1.0, 1.0, 3.0, 3.0]])
+  # E|η0 − η1| = 1, E|η0 − η2| = 1, E|η1 − η2| = (1 + 1 + 3 + 1)/4 = 1.5
+  assert metrics.mean_pairwise_l1(eta) == pytest.approx(3.5 / 3)
+  assert metrics.mean_pairwise_l1(eta, chunk=3) == pytest.approx(3.5 / 3)
+  per_eps = metrics.pairwise_l1_per_epsilon(np.stack([eta, np.ones_like(eta)]))
+  np.testing.assert_allclose(per_eps, [3.5 / 3, 0.0])
+  with pytest.raises(ValueError):
+    metrics.mean_pairwise_l1(eta[0])
+
+
+def test_confidence_intervals():
+  m = metrics.mean_ci95(np.full(10, 3.0))
+  assert m["mean"] == 3.0 and m["ci95"] == [3.0, 3.0] and m["n"] == 10
+  x = np.random.default_rng(0).normal(size=400)
+  m = metrics.mean_ci95(x)
+  assert m["ci95"][0] < x.mean() < m["ci95"][1] and m["ci95"][1] - m["ci95"][0] == pytest.approx(0.2, abs=0.03)
+  for k in (0, 3, 10):
+    r = metrics.rate_ci95(np.arange(10) < k)
+    assert 0.0 <= r["ci95"][0] <= r["mean"] <= r["ci95"][1] <= 1.0 and r["mean"] == k / 10
+  b = metrics.bootstrap_ci95(metrics.mean_pairwise_l2, np.random.default_rng(1).normal(size=(3, 20, 4)), 50)
+  assert b["ci95"][0] <= b["value"] <= b["ci95"][1] and b["n"] == 20
+
+
+def test_episode_returns_and_seed_aggregation():
+  rewards = np.array([1.0, 1.0, 2.0, 5.0, 0.5, 0.5])
+  starts = np.array([True, False, True, True, False, False])
+  np.testing.assert_allclose(metrics.episode_returns(rewards, starts), [2.0, 2.0, 6.0])
+  agg = metrics.aggregate_seeds([[1.0, 2.0], [3.0, 2.0]])
+  assert agg["mean"] == [2.0, 2.0] and agg["std"][1] == 0.0 and agg["n"] == 2
+
+
+def test_obstacle_summary_and_table(tmp_path):
+  """Success rates per policy from the rollout's per-episode flags; robust skills; the table figure."""
+  e_count, z_count, b = 2, 2, 4
+  succ = np.zeros((e_count * z_count + 1, b))
+  succ[1] = 1.0          # ε index 0, skill 1 always passes
+  succ[3, :2] = 1.0      # ε index 1, skill 1 passes half the time
+  s = evaluate.summarise_obstacle({"success": succ}, e_count, z_count, 0.5)
+  assert s["expert"]["mean"] == 0.0 and s["robust"] == [[0, 1], [1, 1]]
+  summary = {"obstacle": {"results": {"0.6": s}}, "num_skills": z_count,
+             "sweep": {"labels": ["ε=0", "ε=1"]}}
+  header, rows = evaluate.obstacle_rows(summary)
+  assert header == ["policy", "box 0.6 m"] and len(rows) == 1 + e_count * z_count
+  from doi_jax import figures
+  assert figures.table(tmp_path / "t.png", header, rows, "obstacle").stat().st_size > 0
+
+
+# ------------------------------------------------------------------ videos
+@pytest.mark.parametrize("ext", ["mp4", "gif"])
+def test_video_decodes_to_the_right_number_of_frames(tmp_path, ext):
+  frames = (np.random.default_rng(0).random((7, 60, 80, 3)) * 255).astype(np.uint8)
+  strip = video.tile([video.label(frames, "ε=1 skill 0"), frames])
+  assert strip.shape == (7, 60, 164, 3)
+  path = video.write_video(tmp_path / f"v.{ext}", strip)
+  assert video.count_frames(path) == 7
+  assert [p.name for p in tmp_path.iterdir()] == [f"v.{ext}"]  # no temporary left behind
+
+
+# ------------------------------------------------------------------ `doi eval` on real runs
+@pytest.fixture(scope="module")
+def synthetic_run(tmp_path_factory):
+  """A real `doi train` run on the synthetic point mass (no simulator), plus a copy as a second seed."""
+  root = tmp_path_factory.mktemp("eval_syn")
+  data = write_synthetic(root / "data", n_episodes=10, episode_length=20, seed=0)
+  run = root / "run"
+  assert cli_main(["train", "--data", str(data), "--out", str(run), *TINY_TRAIN]) == 0
+  shutil.copytree(run, root / "run-seed1")
+  return run
+
+
+def test_eval_without_simulator_writes_offline_metrics_and_figures(synthetic_run):
+  assert cli_main(["eval", "--run", str(synthetic_run), "--seeds", "2"]) == 0
+  ev = json.loads((synthetic_run / "eval.json").read_text())  # strict JSON (no NaN)
+  assert ev["online"] is None and ev["obstacle"] is None and ev["videos"] == []
+  assert ev["env"] == "point_mass_synthetic"
+  assert len(ev["offline"]["l1_pairwise"]) == 2 and all(v >= 0 for v in ev["offline"]["l1_pairwise"])
+  assert ev["offline"]["behaviour_share"]["by"] == "infos/skill"
+  assert ev["seeds"]["aggregate"]["l1_pairwise"]["n"] == 2
+  for key in ("fig2a", "fig2b", "fig4a", "fig4b"):
+    assert (synthetic_run / "figures" / ev["figures"][key]).stat().st_size > 1000
+  report = (synthetic_run / "report.md").read_text()
+  assert "No simulation" in report and "doi train --data" in report and "doi eval --run" in report
+  for f in ev["figures"].values():
+    assert f"figures/{f}" in report
+
+
+def test_eval_bad_input_is_a_user_error(synthetic_run, tmp_path, capsys):
+  with pytest.raises(UserError, match="does not exist"):
+    evaluate.main(["--run", str(tmp_path / "nope")])
+  half = tmp_path / "half"
+  shutil.copytree(synthetic_run, half, ignore=shutil.ignore_patterns("ratios.npz"))
+  with pytest.raises(UserError, match="ratios.npz"):
+    evaluate.main(["--run", str(half)])
+  assert cli_main(["eval", "--run", str(half)]) == 2
+  assert "ratios.npz" in capsys.readouterr().err
+  with pytest.raises(UserError, match="seed 2"):
+    evaluate.main(["--run", str(synthetic_run), "--seeds", "3"])
+  with pytest.raises(UserError, match="offline.hdf5"):
+    evaluate.main(["--run", str(synthetic_run), "--data", str(tmp_path)])
+  with pytest.raises(UserError, match="--run is required"):
+    evaluate.main([])
+  with pytest.raises(UserError, match="not a fixed σ"):
+    evaluate.main(["--run", str(synthetic_run), "--fixed-sigma-run", str(synthetic_run)])
+
+
+def _write_tiny_solo12_data(d: Path, n_ep: int = 6, t_len: int = 10) -> Path:
+  """A hand-made Solo12-shaped dataset (48-D observations, 12-D actions, env attr solo12_locomotion).
+
+  Random rows suffice: the test checks the evaluation pipeline in MJX, not what the policies learned.
+  """
+  d.mkdir(parents=True, exist_ok=True)
+  rng = np.random.default_rng(0)
+  n = n_ep * t_len
+  obs = rng.normal(size=(n + 1, 48)).astype(np.float32)
+  timeouts = np.zeros(n, bool)
+  timeouts[t_len - 1::t_len] = True
+  attrs = {"env": "solo12_locomotion", "projection": [0, 1, 5]}
+  with DatasetWriter(d / "offline.hdf5", attrs) as w:
+    w.append({"observations": obs[:-1], "actions": rng.uniform(-1, 1, (n, 12)).astype(np.float32),
+              "next_observations": obs[1:], "terminals": np.zeros(n, bool), "timeouts": timeouts,
+              "rewards": rng.random(n).astype(np.float32),
+              "infos/is_expert": np.repeat(np.arange(n_ep) < 2, t_len)})
+  with DatasetWriter(d / "expert.hdf5", attrs) as w:
+    w.append({"observations": rng.normal(size=(20, 48)).astype(np.float32)})
+  return d
+
+
+@pytest.mark.slow
+def test_eval_solo12_runs_the_mjx_rollout_and_writes_everything(tmp_path):
+  """The online path end to end: real `doi train` on a tiny Solo12 dataset, then the jitted MJX Monte Carlo over
+  ε × skills × episodes (+ the SMODICE expert), figures 2–4, per-skill videos and the tiled strip."""
+  data = _write_tiny_solo12_data(tmp_path / "data")
+  run = tmp_path / "run"
+  assert cli_main(["train", "--data", str(data), "--out", str(run), *TINY_TRAIN]) == 0
+  steps = 6
+  assert cli_main(["eval", "--run", str(run), "--episodes", "2", "--episode-length", str(steps), "--no-obstacle",
+                   "--video-steps", "4", "--render-height", "64", "--render-width", "96"]) == 0
+  ev = json.loads((run / "eval.json").read_text())
+  on = ev["online"]
+  assert ev["env"] == "solo12_locomotion" and ev["episode_length"] == steps and on["episodes"] == 2
+  assert len(on["skills"]) == 2 and len(on["skills"][0]) == 2
+  for row in on["skills"]:
+    for s in row:
+      assert s["return"]["n"] == 2 and s["return"]["ci95"][0] <= s["return"]["mean"] <= s["return"]["ci95"][1]
+      assert 1 <= s["episode_length"]["mean"] <= steps and len(s["psi"]) == 7
+      assert 0.0 <= s["fall_rate"]["mean"] <= 1.0 and s["base_height"]["mean"] > 0.0
+      assert s["return_pct_expert"] is not None and s["return_pct_data_expert"] is not None
+  assert on["data_expert_return"]["n"] == 2
+  assert len(on["sr_distance"]) == 2 and all(x["value"] >= 0 for x in on["sr_distance"])
+  for key in ("fig2a", "fig2b", "fig3a", "fig3b", "fig4a", "fig4b"):
+    assert (run / "figures" / ev["figures"][key]).is_file()
+  assert sorted(ev["videos"]) == ["eps1_all_skills.mp4", "eps1_skill0.mp4", "eps1_skill1.mp4", "expert.mp4"]
+  for v in ev["videos"]:
+    assert video.count_frames(run / "videos" / v) == 4
+  report = (run / "report.md").read_text()
+  assert "Monte Carlo in MJX" in report and "videos/eps1_all_skills.mp4" in report
