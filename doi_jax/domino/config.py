@@ -43,6 +43,9 @@ class DominoConfig:
   """Entropy bonus weight."""
   value_coef: float = 1.0
   """Value loss weight."""
+  reward_scale: float = 0.02
+  """Rewards are multiplied by this for the critic (legged_gym's ×dt convention: value targets of
+  order 1 so that value clipping does not stall the critic); advantages are standardised."""
   max_grad_norm: float = 1.0
   """Global gradient-norm clip."""
   gamma: float = 0.99
@@ -57,6 +60,9 @@ class DominoConfig:
   """'tanh': tanh-squashed Gaussian; 'clip': Gaussian clipped to [-1, 1] in the env (rsl_rl)."""
   init_std: float = 1.0
   """Initial standard deviation of the (state-independent) Gaussian."""
+  reset_per_iteration: bool = True
+  """Draw one batch of reset states per iteration for the envs that end in it (cheaper than a
+  reset per step; collection always resets per step)."""
   obs_clip: float = 5.0
   """Normalised observations are clipped to ±this."""
   sf_decay: float = 0.99
@@ -114,12 +120,12 @@ class CollectConfig:
 
 
 def _default() -> CollectConfig:
-  # 2 CPU cores, ≤ 10 min incl. compile: 64 envs × 24 steps × 40 iterations ≈ 61k env steps,
-  # checkpoints at the paper's iterations scaled by 40/2000, ~40k offline rows.
+  # 2 CPU cores, ≤ 10 min incl. compile (~2 min of it): 128 envs × 24 steps × 50 iterations ≈
+  # 154k env steps; checkpoints at the paper's iterations scaled by 50/2000; 40k offline rows.
   return CollectConfig(
       domino=DominoConfig(
-          num_envs=64, unroll_length=24, num_iterations=40, hidden_sizes=(128, 64),
-          checkpoint_iters=(0, 1, 2, 10, 30, 40), resume_every=10, log_every=2, num_minibatches=4),
+          num_envs=128, unroll_length=24, num_iterations=50, hidden_sizes=(128, 128),
+          checkpoint_iters=(0, 1, 3, 12, 38, 50), resume_every=10, log_every=1, num_minibatches=4),
       offline_episodes=160, expert_episodes=40, collect_envs=40)
 
 

@@ -98,10 +98,17 @@ def init_lagrange(num_skills: int, lr: float, init: float = 0.0) -> LagrangeStat
                        count=jnp.zeros((), jnp.int32), opt_state=lagrange_optimizer(lr).init(logits))
 
 
+def constraint_slack(v_bar, alpha: float):
+  """`v̄_z − α·v̄_0` for z ≥ 1 `[K−1]`, ≥ 0 when satisfied. Written `v̄_z − v̄_0 + (1 − α)|v̄_0|`,
+  equal to the paper's form for v̄_0 > 0 and still "within a (1 − α) share of the target skill"
+  when the task returns are negative (penalty terms), where α·v̄_0 would demand *more* than v̄_0."""
+  return v_bar[1:] - v_bar[0] + (1.0 - alpha) * jnp.abs(v_bar[0])
+
+
 def lagrange_loss(logits, v_bar, alpha: float):
   """`Σ_{z≥1} σ(λ_z)·(v̄_z − α·v̄_0)`. Descending it raises σ(λ_z) (more task weight) when
   skill z violates v̄_z ≥ α·v̄_0 and lowers it (more diversity) when z satisfies it."""
-  slack = jax.lax.stop_gradient(v_bar[1:] - alpha * v_bar[0])
+  slack = jax.lax.stop_gradient(constraint_slack(v_bar, alpha))
   return jnp.sum(jax.nn.sigmoid(logits[1:]) * slack)
 
 

@@ -45,12 +45,12 @@ class FakeLocomotion:
   def step(self, state: State, action) -> State:
     qpos, qvel, mass = state.info["qpos"], state.info["qvel"], state.info["mass"]
     vx = 0.8 * qvel[0] + 0.2 * 2.0 * jnp.mean(action[:4]) / mass
-    vz = 0.5 * qvel[2] + 0.1 * action[4]
+    vz = 0.5 * qvel[2] + 0.5 * action[4]
     qvel = jnp.concatenate([jnp.stack([vx, 0.2 * action[5], vz, action[6], action[7], 0.1 * action[8]]),
                             action + 0.1 * action[::-1]])
     qpos = qpos.at[0].add(0.02 * vx).at[2].add(0.02 * vz).at[7:].set(0.9 * qpos[7:] + 0.1 * action)
     steps = state.info["steps"] + 1
-    fell = jnp.abs(qpos[2] - 0.25) > 0.05
+    fell = jnp.abs(qpos[2] - 0.25) > 0.03
     timeout = (steps >= self.episode_length) & ~fell
     reward = jnp.exp(-((vx - self.command[0]) ** 2) / 0.25)
     done = (fell | timeout).astype(jnp.float32)

@@ -60,13 +60,23 @@ def init_env_carry(env, key, num_envs: int) -> EnvCarry:
   return EnvCarry(state=state, key=jax.random.split(k_carry, num_envs), ep_return=jnp.zeros((num_envs,)))
 
 
-def step_autoreset(env, carry: EnvCarry, action):
-  """Steps every env; those that end (termination or time-out) restart from a fresh reset (new
-  initial state and domain-randomisation draw). Returns the new carry and the transition of the
-  step, whose `next_obs` is the true successor (the pre-reset final observation)."""
-  nstate = jax.vmap(env.step)(carry.state, action)
+def draw_resets(env, carry: EnvCarry):
+  """Fresh reset states `[E]` (new initial pose and domain-randomisation draw) and the carry with
+  its reset keys advanced."""
   keys = jax.vmap(jax.random.split)(carry.key)                       # [E, 2, 2]
-  rstate = jax.vmap(env.reset)(keys[:, 1])
+  return jax.vmap(env.reset)(keys[:, 1]), carry.replace(key=keys[:, 0])
+
+
+def step_autoreset(env, carry: EnvCarry, action, resets=None):
+  """Steps every env; those that end (termination or time-out) restart from a reset state.
+  `resets` (a batch from `draw_resets`) is used if given, else a fresh one is drawn in this step.
+  Returns the new carry and the transition of the step, whose `next_obs` is the true successor
+  (the pre-reset final observation)."""
+  nstate = jax.vmap(env.step)(carry.state, action)
+  if resets is None:
+    rstate, carry = draw_resets(env, carry)
+  else:
+    rstate = resets
   done = nstate.done
 
   def select(r, n):
@@ -78,7 +88,7 @@ def step_autoreset(env, carry: EnvCarry, action):
   transition = dict(reward=nstate.reward, done=done, truncation=nstate.info["truncation"],
                     next_obs=nstate.obs, phi=nstate.info["phi"], projection=nstate.info["projection"],
                     command=nstate.info["command"], ep_return=ep_return)
-  carry = EnvCarry(state=state, key=keys[:, 0], ep_return=jnp.where(done > 0, 0.0, ep_return))
+  carry = EnvCarry(state=state, key=carry.key, ep_return=jnp.where(done > 0, 0.0, ep_return))
   return carry, transition
 
 
@@ -173,16 +183,20 @@ class Trainer:
     actor_params, normalizer = state.params["actor"], state.normalizer
     skills = self.skills
 
-    def rollout_step(carry, k):
-      env_carry = carry
+    # One batch of reset states per iteration serves the envs that end during this unroll (a reset
+    # per step would cost about a quarter of the physics; an env that ends twice within one
+    # unroll restarts from the same state, with fresh policy noise).
+    resets, env_carry = (draw_resets(self.env, state.env) if cfg.reset_per_iteration else (None, state.env))
+
+    def rollout_step(env_carry, k):
       obs = env_carry.state.obs
       mean, log_std = self.policy.dist(actor_params, normalizer, obs, skills)
       u = mean + jnp.exp(log_std) * jax.random.normal(k, mean.shape)
-      env_carry, tr = step_autoreset(self.env, env_carry, networks.squash(u, cfg.action_dist))
+      env_carry, tr = step_autoreset(self.env, env_carry, networks.squash(u, cfg.action_dist), resets)
       tr.update(obs=obs, u=u, mean=mean, log_prob=networks.gaussian_log_prob(u, mean, log_std))
       return env_carry, tr
 
-    env_carry, tr = jax.lax.scan(rollout_step, state.env, jax.random.split(k_roll, cfg.unroll_length))
+    env_carry, tr = jax.lax.scan(rollout_step, env_carry, jax.random.split(k_roll, cfg.unroll_length))
     T, E = cfg.unroll_length, cfg.num_envs
     chex.assert_shape(tr["reward"], (T, E))
 
@@ -198,9 +212,11 @@ class Trainer:
     phi_hat = diversity.standardize_features(sf, phi)
     r_int = diversity.intrinsic_reward(sf.psi, phi_hat, skills[None, :], cfg.intrinsic_scale)
 
-    adv_ext, ret_ext = ppo.gae(tr["reward"], values[..., 0], next_values[..., 0], tr["done"], tr["truncation"],
+    # The critic learns scaled rewards (value targets O(1), so value clipping does not stall it);
+    # advantages are standardised below, so the scale does not reach the policy.
+    adv_ext, ret_ext = ppo.gae(cfg.reward_scale * tr["reward"], values[..., 0], next_values[..., 0], tr["done"], tr["truncation"],
                                cfg.gamma, cfg.gae_lambda)
-    adv_int, ret_int = ppo.gae(r_int, values[..., 1], next_values[..., 1], tr["done"], tr["truncation"],
+    adv_int, ret_int = ppo.gae(cfg.reward_scale * r_int, values[..., 1], next_values[..., 1], tr["done"], tr["truncation"],
                                cfg.gamma, cfg.gae_lambda)
     # Each advantage is standardised on its own (their scales differ), then mixed per skill:
     # A = σ(λ_z)·A_ext + (1 − σ(λ_z))·A_int for z ≥ 1; skill 0 gets A_ext only.
@@ -303,10 +319,14 @@ class Checkpoints:
       self.policies.save(step, args=ocp.args.StandardSave(jax.device_get(policy_tree(state))))
       self.policies.wait_until_finished()
 
+  # The env state holds zero-size arrays (e.g. mjx.Data.act of a model without actuator
+  # states), which orbax refuses; the resume checkpoint stores the non-empty leaves by index.
   def save_resume(self, state: TrainState, step: int):
     import orbax.checkpoint as ocp
     if step not in self.resume.all_steps():
-      self.resume.save(step, args=ocp.args.StandardSave(state))
+      leaves = jax.tree.leaves(state)
+      tree = {f"{i:05d}": x for i, x in enumerate(leaves) if x.size}
+      self.resume.save(step, args=ocp.args.StandardSave(tree))
       self.resume.wait_until_finished()
 
   def restore_resume(self, abstract_state):
@@ -314,7 +334,12 @@ class Checkpoints:
     step = self.resume.latest_step()
     if step is None:
       return None
-    return self.resume.restore(step, args=ocp.args.StandardRestore(abstract_state))
+    leaves, treedef = jax.tree.flatten(abstract_state)
+    target = {f"{i:05d}": x for i, x in enumerate(leaves) if math.prod(x.shape)}
+    got = self.resume.restore(step, args=ocp.args.StandardRestore(target))
+    full = [got[f"{i:05d}"] if math.prod(x.shape) else jax.device_put(jnp.zeros(x.shape, x.dtype), x.sharding)
+            for i, x in enumerate(leaves)]
+    return jax.tree.unflatten(treedef, full)
 
   def restore_policy(self, abstract_tree, step: int):
     import orbax.checkpoint as ocp
@@ -383,11 +408,13 @@ def train(env, cfg: DominoConfig, out_dir, progress: bool = True, stop_after: in
         if it % cfg.log_every and it != n_total:
           continue
         rec = {"iteration": it, "env_steps": it * steps_per_iter, "steps_per_s": sps, "time": time.time()}
-        rec.update({k: np.asarray(v[i]).tolist() for k, v in metrics.items()})
-        writer.write(rec)
+        # NaN (no episode of a skill ended in this iteration) is logged as null / skipped.
+        rec.update({k: np.where(np.isfinite(v[i]), v[i], np.nan).tolist() for k, v in metrics.items()})
+        writer.write(json.loads(json.dumps(rec).replace("NaN", "null")))
         for k, v in metrics.items():
           for name, x in _scalars(k, v[i]).items():
-            tb.add_scalar(name, x, it)
+            if math.isfinite(x):
+              tb.add_scalar(name, x, it)
         tb.add_scalar("steps_per_s", sps, it)
       bar.update(chunk)
       bar.set_postfix(steps_s=f"{sps:,.0f}", ret0=f"{float(metrics['reward_ext'][-1][0]):.3f}")

@@ -1,0 +1,141 @@
+"""`doi collect`: the checkpoint mixture, the expert share, valid files, deterministic resume after
+an interruption, and clear messages for bad input. Runs on the fake env (same interface as
+Solo12, compiles in seconds) with the tiny `smoke` config."""
+
+import dataclasses
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from doi_jax import collect
+from doi_jax.dataset import load_expert, load_offline
+from doi_jax.domino.config import NAMED
+from doi_jax.errors import UserError
+
+CFG = dataclasses.replace(NAMED["smoke"], env="fake_locomotion", offline_episodes=64)
+
+
+@pytest.fixture(scope="module")
+def collection(tmp_path_factory):
+  out = tmp_path_factory.mktemp("collect") / "data"
+  summary = collect.collect(CFG, out, progress=False)
+  offline = load_offline(out / "offline.hdf5")
+  return out, summary, offline, load_expert(out / "expert.hdf5", offline)
+
+
+def test_files_pass_the_dataset_validator(collection):
+  out, summary, offline, expert = collection
+  T = CFG.episode_length
+  assert offline.num_rows == CFG.offline_episodes * T and summary["rows"]["offline"] == offline.num_rows
+  assert expert.observations.shape == (CFG.expert_episodes * T, 48)    # no skill one-hot
+  assert offline.obs_dim == 48 and offline.act_dim == 12 and np.abs(offline.actions).max() <= 1.0
+  assert offline.projection.tolist() == [0, 1, 5] and offline.attrs["env"] == "fake_locomotion"
+  assert json.loads(offline.attrs["config"])["offline_episodes"] == CFG.offline_episodes
+  for key in ("skill", "checkpoint", "is_expert", "base_height", "qpos", "qvel"):
+    assert key in offline.infos
+  assert offline.infos["qpos"].shape == (offline.num_rows, 19)
+  # Episode structure: s' is the next row's s inside an episode; after a terminal or time-out the
+  # next row starts a new episode; every window of T rows ends one.
+  starts = offline.init_mask[1:]
+  cont = np.all(offline.next_observations[:-1] == offline.observations[1:], axis=1)
+  assert np.all(cont | starts)
+  ends = offline.terminals | offline.timeouts
+  assert ends.reshape(-1, T)[:, -1].all()
+  assert not np.any(offline.terminals & offline.timeouts)
+  assert offline.terminals.any()      # the fake robot falls sometimes: terminations are flagged
+
+
+def test_mixture_proportions_and_expert_fraction(collection):
+  out, summary, offline, expert = collection
+  T = CFG.episode_length
+  iters = np.asarray(CFG.domino.checkpoint_iters)
+  is_exp = offline.infos["is_expert"].astype(bool)
+  n_exp = max(1, round(CFG.offline_episodes * CFG.expert_fraction))
+  assert is_exp.sum() == n_exp * T
+  rest = CFG.offline_episodes - n_exp
+  counts = np.array([np.sum((offline.infos["checkpoint"] == it) & ~is_exp) for it in iters]) / T
+  assert counts.sum() == rest
+  np.testing.assert_allclose(counts / rest, np.asarray(CFG.mixture) / sum(CFG.mixture), atol=1.0 / rest)
+  assert counts.tolist() == collect.split_counts(rest, CFG.mixture)
+  # All skills of each checkpoint; the expert is skill 0 of the last checkpoint.
+  first = offline.infos["checkpoint"] == iters[0]
+  assert set(np.unique(offline.infos["skill"][first])) == set(range(CFG.domino.num_skills))
+  assert np.all(offline.infos["skill"][is_exp] == 0) and np.all(offline.infos["checkpoint"][is_exp] == iters[-1])
+
+
+def test_split_counts_is_exact_and_proportional():
+  assert collect.split_counts(3975, NAMED["paper"].mixture) == [1988, 994, 497, 248, 124, 124]
+  assert sum(collect.split_counts(7, (0.5, 0.25, 0.25))) == 7
+
+
+def test_expert_file_is_deterministic_skill_0_of_the_last_checkpoint(collection):
+  out, _, offline, expert = collection
+  with h5py.File(out / "expert.hdf5") as f:
+    assert np.all(f["infos/skill"][:] == 0) and np.all(f["infos/is_expert"][:])
+    assert np.all(f["infos/checkpoint"][:] == CFG.domino.checkpoint_iters[-1])
+    assert f.attrs["kind"] == "expert"
+
+
+def _arrays(path):
+  with h5py.File(path) as f:
+    out = {}
+    f.visititems(lambda k, v: out.__setitem__(k, v[:]) if isinstance(v, h5py.Dataset) else None)
+    return out, dict(f.attrs)
+
+
+def test_resume_after_interruptions_gives_the_same_files(collection, tmp_path):
+  ref_dir = collection[0]
+  out = tmp_path / "data"
+  with pytest.raises(KeyboardInterrupt):          # killed during training
+    collect.collect(CFG, out, progress=False, stop_training_after=2)
+  assert not (out / "offline.hdf5").exists() and not (out / "training" / "done.json").exists()
+
+  def interrupt(which, chunk):
+    if which == collect.OFFLINE_FILE and chunk == 1:
+      raise KeyboardInterrupt
+  with pytest.raises(KeyboardInterrupt):          # killed while writing offline.hdf5
+    collect.collect(CFG, out, progress=False, interrupt=interrupt)
+  assert not (out / "offline.hdf5").exists() and not list(out.glob("*.tmp"))
+  collect.collect(CFG, out, progress=False)
+  for name in collect.DATA_FILES:
+    (a, a_attrs), (b, b_attrs) = _arrays(ref_dir / name), _arrays(out / name)
+    assert a.keys() == b.keys()
+    for k in a:
+      np.testing.assert_array_equal(a[k], b[k], err_msg=f"{name}:{k}")
+    assert {k: str(v) for k, v in a_attrs.items()} == {k: str(v) for k, v in b_attrs.items()}
+
+
+def test_finished_collection_is_reused(collection):
+  out = collection[0]
+  before = (out / "offline.hdf5").stat().st_mtime_ns
+  collect.collect(CFG, out, progress=False)
+  assert (out / "offline.hdf5").stat().st_mtime_ns == before
+
+
+def test_bad_input_messages(tmp_path, collection):
+  with pytest.raises(UserError, match="unknown config 'nope'.*known: default"):
+    collect.main(["--config", "nope", "--out", str(tmp_path / "x")])
+  with pytest.raises(UserError, match="--out DIR is required"):
+    collect.main(["--config", "smoke"])
+  full = tmp_path / "full"
+  full.mkdir()
+  (full / "notes.txt").write_text("mine")
+  with pytest.raises(UserError, match="not empty.*--force"):
+    collect.collect(CFG, full, progress=False)
+  assert (full / "notes.txt").exists()
+  other = dataclasses.replace(CFG, seed=1)
+  with pytest.raises(UserError, match="different config.*seed"):
+    collect.collect(other, collection[0], progress=False)
+  broken = tmp_path / "broken"
+  broken.mkdir()
+  (broken / "collect.json").write_text("{half")
+  with pytest.raises(UserError, match="half-written"):
+    collect.collect(CFG, broken, progress=False)
+  with pytest.raises(UserError, match="mixture has 2 shares"):
+    collect.collect(dataclasses.replace(CFG, mixture=(0.5, 0.5)), tmp_path / "y", progress=False)
+  afile = tmp_path / "afile"
+  afile.write_text("")
+  with pytest.raises(UserError, match="not a folder"):
+    collect.collect(CFG, afile, progress=False)
