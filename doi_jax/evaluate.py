@@ -270,36 +270,50 @@ def data_dir_of(cfg: EvalConfig, config: dict) -> Path | None:
 
 
 def env_settings(offline, data_dir: Path | None) -> dict:
-  """The env config overrides that reproduce the data: the collector's recorded env config, else the paper's
-  fixed forward command (1, 0, 0) m/s with the env's default domain randomisation."""
-  rec = None
-  if offline is not None:
-    for key in ("env_config", "env_cfg"):
-      if key in offline.attrs:
-        rec = offline.attrs[key]
-        rec = json.loads(rec) if isinstance(rec, (str, bytes)) else rec
-        break
-  if rec is None and data_dir is not None and (data_dir / "collect.json").is_file():
+  """The env config overrides that reproduce the data's env: the collector's command and episode length (dataset
+  attrs `command`, `episode_length`, or DATA/collect.json), any recorded `env_config` fields, domain randomisation
+  on; without a record, the paper's fixed forward command (1, 0, 0) m/s."""
+  rec: dict[str, Any] = {}
+  if data_dir is not None and (data_dir / "collect.json").is_file():
     try:
       c = json.loads((data_dir / "collect.json").read_text())
-      rec = c.get("env") if isinstance(c.get("env"), dict) else _find(c, ("env_config",))
-    except json.JSONDecodeError:
-      rec = None
-  out: dict[str, Any] = {}
+      rec.update({k: c[k] for k in ("command", "episode_length") if k in c})
+      if isinstance(c.get("env_config"), dict):
+        rec.update(c["env_config"])
+    except (OSError, json.JSONDecodeError):
+      pass
+  if offline is not None:
+    attrs = offline.attrs
+    for k in ("command", "episode_length", "env_config"):
+      v = attrs.get(k)
+      if isinstance(v, (str, bytes)):
+        try:
+          v = json.loads(v)
+        except json.JSONDecodeError:
+          continue
+      if v is None:
+        continue
+      if k == "env_config" and isinstance(v, dict):
+        rec.update(v)
+      elif k != "env_config":
+        rec[k] = v
+  if "command" in rec and "fixed_command" not in rec:
+    rec["fixed_command"] = rec.pop("command")
   try:
     from envs.solo12 import LocomotionConfig
     fields = {f.name for f in dataclasses.fields(LocomotionConfig)}
-  except Exception:  # env not importable: only the command
-    fields = {"fixed_command"}
-  if isinstance(rec, dict):
-    for k, v in rec.items():
-      if k in fields and k != "obstacle_height":
-        out[k] = tuple(v) if isinstance(v, list) else v
-  for k, v in list(out.items()):
-    if isinstance(v, tuple) and v and isinstance(v[0], list):
-      out[k] = tuple(tuple(x) for x in v)
+  except ImportError:
+    fields = {"fixed_command", "episode_length", "randomize"}
+  out: dict[str, Any] = {"randomize": True}
+  for k, v in rec.items():
+    if k in fields and k != "obstacle_height":
+      out[k] = tuple(tuple(x) if isinstance(x, list) else x for x in v) if isinstance(v, list) else v
   if out.get("fixed_command") is None:
     out["fixed_command"] = DEFAULT_COMMAND
+  else:
+    out["fixed_command"] = tuple(float(x) for x in out["fixed_command"])
+  if "episode_length" in out:
+    out["episode_length"] = int(out["episode_length"])
   return out
 
 
@@ -503,6 +517,7 @@ class RunResult:
   log: list[dict]
   qpos: np.ndarray | None = None            # [P, T, nq] of the locomotion rollout
   obstacle_qpos: dict[float, np.ndarray] = dataclasses.field(default_factory=dict)
+  obstacle_scene: dict[float, dict] = dataclasses.field(default_factory=dict)  # box geometry, for rendering
 
 
 def _log(msg: str) -> None:
@@ -585,6 +600,10 @@ def evaluate_run(run: Path, cfg: EvalConfig, data_dir: Path | None) -> RunResult
       res_o = jax.device_get(roll_o(jax.random.PRNGKey(cfg.seed + 1)))
       summary["obstacle"]["results"][f"{h:g}"] = summarise_obstacle(res_o, e_count, z_count, cfg.robust_threshold)
       result.obstacle_qpos[float(h)] = np.asarray(res_o["qpos"])
+      ocfg = getattr(env_o, "config", None)
+      result.obstacle_scene[float(h)] = {k: getattr(ocfg, k) for k in ("obstacle_height", "obstacle_width",
+                                                                       "obstacle_distance", "obstacle_depth")
+                                         if hasattr(ocfg, k)} or {"obstacle_height": float(h)}
       _log(f"{run}: obstacle {h:g} m, {obs_eps} episodes per policy, in {time.time() - t0:.1f} s")
   return result
 
@@ -772,8 +791,8 @@ def make_videos(res: RunResult, cfg: EvalConfig, vid_dir: Path) -> list[str]:
   ext = cfg.video_format
   made = []
 
-  def clips_for(qpos, ids, names, obstacle_height=None):
-    raw = video.render_clips(qpos[ids, :steps], cfg.render_height, cfg.render_width, obstacle_height)
+  def clips_for(qpos, ids, names, scene=None):
+    raw = video.render_clips(qpos[ids, :steps], cfg.render_height, cfg.render_width, **(scene or {}))
     return [video.label(c, n) for c, n in zip(raw, names)]
 
   def write(name, frames):
@@ -792,7 +811,7 @@ def make_videos(res: RunResult, cfg: EvalConfig, vid_dir: Path) -> list[str]:
   for h, qpos in res.obstacle_qpos.items():
     ids = [ex] + [e_max * z_count + z for z in range(z_count)]
     names = ["SMODICE expert"] + [f"{labels[e_max]} skill {z}" for z in range(z_count)]
-    write(f"obstacle{h:g}_all_skills.{ext}", video.tile(clips_for(qpos, ids, names, obstacle_height=h)))
+    write(f"obstacle{h:g}_all_skills.{ext}", video.tile(clips_for(qpos, ids, names, res.obstacle_scene.get(h))))
   return made
 
 

@@ -94,13 +94,13 @@ def count_frames(path: str | os.PathLike) -> int:
     reader.close()
 
 
-def render_clips(qpos: np.ndarray, height: int = 240, width: int = 320, obstacle_height: float | None = None,
-                 render_fn=None) -> list[np.ndarray]:
+def render_clips(qpos: np.ndarray, height: int = 240, width: int = 320, render_fn=None,
+                 **scene) -> list[np.ndarray]:
   """Renders `qpos [P, T, nq]` (one recorded episode per policy) → P clips `[T, H, W, 3]`.
 
+  `scene`: the obstacle's geometry (`obstacle_height`, `obstacle_width`, …) as in the simulated env.
   `render_fn` defaults to `envs.solo12.render_frames` (imported lazily: importing mujoco decides the GL backend).
   """
   if render_fn is None:
     from envs.solo12 import render_frames as render_fn
-  return [np.asarray(render_fn(np.asarray(q), height=height, width=width, obstacle_height=obstacle_height))
-          for q in qpos]
+  return [np.asarray(render_fn(np.asarray(q), height=height, width=width, **scene)) for q in qpos]

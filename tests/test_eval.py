@@ -191,7 +191,8 @@ def _write_tiny_solo12_data(d: Path, n_ep: int = 6, t_len: int = 10) -> Path:
   obs = rng.normal(size=(n + 1, 48)).astype(np.float32)
   timeouts = np.zeros(n, bool)
   timeouts[t_len - 1::t_len] = True
-  attrs = {"env": "solo12_locomotion", "projection": [0, 1, 5]}
+  attrs = {"env": "solo12_locomotion", "projection": [0, 1, 5], "command": json.dumps([1.0, 0.0, 0.0]),
+           "episode_length": t_len}
   with DatasetWriter(d / "offline.hdf5", attrs) as w:
     w.append({"observations": obs[:-1], "actions": rng.uniform(-1, 1, (n, 12)).astype(np.float32),
               "next_observations": obs[1:], "terminals": np.zeros(n, bool), "timeouts": timeouts,
@@ -215,6 +216,8 @@ def test_eval_solo12_runs_the_mjx_rollout_and_writes_everything(tmp_path):
   ev = json.loads((run / "eval.json").read_text())
   on = ev["online"]
   assert ev["env"] == "solo12_locomotion" and ev["episode_length"] == steps and on["episodes"] == 2
+  # Same command, episode length and domain randomisation as the data (the CLI's --episode-length wins).
+  assert ev["env_settings"] == {"fixed_command": [1.0, 0.0, 0.0], "episode_length": 10, "randomize": True}
   assert len(on["skills"]) == 2 and len(on["skills"][0]) == 2
   for row in on["skills"]:
     for s in row:
