@@ -37,8 +37,9 @@ def disc_loss(params, apply: Callable, proj: jax.Array, weights: jax.Array):
   logq = jax.nn.log_softmax(logits, axis=-1)
   w = jax.lax.stop_gradient(weights)
   loss = -jnp.mean(jnp.einsum("zb,mbz->m", w, logq)) / (proj.shape[0] * weights.shape[0])
-  acc = jnp.mean(jnp.argmax(jnp.mean(jax.nn.softmax(logits, -1), 0), -1)[None, :]
-                 == jnp.arange(weights.shape[0])[:, None], where=w > 1.0)
+  # η-weighted accuracy of the ensemble mean: chance level 1/|Z| when all skills weigh alike.
+  hit = jnp.argmax(jnp.mean(jax.nn.softmax(logits, -1), 0), -1)[None, :] == jnp.arange(w.shape[0])[:, None]
+  acc = jnp.sum(w * hit) / jnp.maximum(jnp.sum(w), 1e-12)
   return loss, {"weighted_accuracy": acc}
 
 

@@ -1,0 +1,299 @@
+"""`doi train` and the trainer: shapes, files, resume, bad input, the vmapped sweep, sharding."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import chex
+import h5py
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from doi_jax.cli import main as cli_main
+from doi_jax.dataset import load_pair
+from doi_jax.doi.config import DEFAULT
+from doi_jax.errors import UserError
+from doi_jax.synthetic import write_synthetic
+from doi_jax import train
+
+TINY = ["--num-skills", "2", "--batch-size", "16", "--outer-steps", "4", "--grad-steps", "3",
+        "--classifier-steps", "10", "--expert-value-steps", "10", "--expert-policy-steps", "10",
+        "--value-hidden", "8", "--policy-hidden", "8", "--disc-hidden", "8", "--classifier-hidden", "8",
+        "--disdain-members", "2", "--checkpoint-every", "2", "--epsilon", "0", "1"]
+TINY_CFG = dataclasses.replace(
+    DEFAULT, num_skills=2, batch_size=16, outer_steps=4, grad_steps=3, classifier_steps=10,
+    expert_value_steps=10, expert_policy_steps=10, value_hidden=(8,), policy_hidden=(8,),
+    disc_hidden=(8,), classifier_hidden=(8,), disdain_members=2, checkpoint_every=2, epsilon=(0.0, 1.0))
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory):
+  return write_synthetic(tmp_path_factory.mktemp("syn"), n_episodes=10, episode_length=30, seed=0)
+
+
+@pytest.fixture(scope="module")
+def pair(data_dir):
+  return load_pair(data_dir)
+
+
+@pytest.fixture(scope="module")
+def trained(data_dir, tmp_path_factory):
+  """An uninterrupted `doi train` through the command line."""
+  run = tmp_path_factory.mktemp("runs") / "full"
+  assert cli_main(["train", "--data", str(data_dir), "--out", str(run), *TINY]) == 0
+  return run
+
+
+def _records(run: Path) -> list[dict]:
+  out = []
+  for line in (run / "metrics.jsonl").read_text().splitlines():
+    r = json.loads(line)
+    r.pop("time_s")
+    out.append(r)
+  return out
+
+
+# ------------------------------------------------------------------ shapes at phase boundaries
+@pytest.fixture(scope="module")
+def tiny_trainer(pair):
+  from doi_jax.doi.trainer import Normalizer, Trainer, make_mesh, put_data
+  off, ex = pair
+  mesh = make_mesh(1)
+  data = put_data(off, ex, off.projection, Normalizer.fit(off.observations), mesh)
+  tr = Trainer(TINY_CFG, off.obs_dim, off.act_dim, len(off.projection), off.num_rows, mesh)
+  _, _, log_eta_e = jax.jit(tr.precompute)(jax.random.PRNGKey(0), data)
+  return tr, data, log_eta_e
+
+
+class TestShapes(chex.TestCase):
+  @pytest.fixture(autouse=True)
+  def _setup(self, tiny_trainer):
+    self.tr, self.data, self.log_eta_e = tiny_trainer
+
+  @chex.variants(with_jit=True, without_jit=True)
+  def test_outer_step_shapes(self):
+    tr, data, n = self.tr, self.data, self.tr.num_rows
+    z, d, a = TINY_CFG.num_skills, tr.obs_dim, tr.act_dim
+    st = tr.init_doi(jax.random.PRNGKey(1))
+
+    @self.variant
+    def step(st, log_eta_e):
+      return tr.outer_step(st, jnp.int32(0), jnp.float32(1.0), jnp.float32(jnp.nan), log_eta_e, data,
+                           jax.random.PRNGKey(2))
+    new, m = step(st, self.log_eta_e)
+    chex.assert_trees_all_equal_shapes_and_dtypes(new, st)
+    chex.assert_shape([m["sigma_mu"], m["phi_kl"], m["eta_max"]], (z,))
+    chex.assert_shape([m["phase1/loss"], m["phase2/disc_loss"], m["phase3/mu_loss"]], ())
+    chex.assert_shape(self.log_eta_e, (n,))
+    chex.assert_shape(tr.value_net.apply(new.value.params, data.obs[:5]), (z, 5))
+    mean, _ = tr.policy_net.apply(new.policy.params, data.obs[:5], jnp.eye(z)[jnp.zeros(5, int)])
+    chex.assert_shape(mean, (5, a))
+    chex.assert_shape(tr.disc_net.apply(new.disc.params, data.proj[:5]), (TINY_CFG.disdain_members, 5, z))
+    chex.assert_tree_all_finite((new, m))
+
+  def test_phase_functions_without_jit(self):
+    """The phase steps also run op by op (jax.disable_jit), with the same shapes."""
+    tr, data = self.tr, self.data
+    st = tr.init_doi(jax.random.PRNGKey(1))
+    with jax.disable_jit():
+      batch = tr.value_batch(data, jax.random.PRNGKey(3), lambda i: jnp.zeros((2, i.shape[0])))
+      chex.assert_shape(batch["reward"], (2, TINY_CFG.batch_size))
+      v, m = tr.steps["value"](st.value, batch, None)
+      chex.assert_trees_all_equal_shapes(v, st.value)
+      pb = {"obs": batch["obs"], "actions": data.actions[:16], "proj": data.proj[:16],
+            "weights": jnp.ones((2, 16))}
+      p, mp = tr.steps["policy"](st.policy, pb, None)
+      q, mq = tr.steps["disc"](st.disc, pb, None)
+      chex.assert_trees_all_equal_shapes(p, st.policy)
+      chex.assert_trees_all_equal_shapes(q, st.disc)
+      chex.assert_tree_all_finite((m, mp, mq))
+
+
+# ------------------------------------------------------------------ the command line
+def test_doi_train_writes_every_file(trained):
+  for name in ("config.json", "precompute.json", "metrics.jsonl", "ratios.npz"):
+    assert (trained / name).is_file(), name
+  assert any((trained / "tb").iterdir())
+  assert sorted(p.name for p in (trained / "checkpoints").iterdir() if p.name.isdigit()) == ["2", "4"]
+  recs = _records(trained)
+  assert [r["outer_step"] for r in recs] == [1, 2, 3, 4]
+  assert recs[0]["epsilon"] == [0.0, 1.0]
+  assert np.asarray(recs[-1]["sigma_mu"]).shape == (2, 2)
+  assert np.asarray(recs[-1]["phi_kl"]).shape == (2, 2)
+  r = np.load(trained / "ratios.npz")
+  n = json.loads((trained / "config.json").read_text())["dataset"]["num_rows"]
+  assert r["eta"].shape == (2, 2, n) and r["eta_expert"].shape == (n,)
+  np.testing.assert_allclose(r["eta"].mean(-1), 1.0, rtol=1e-4)
+  assert np.all(r["eta"] > 0)
+
+
+def test_load_run_gives_pure_policies(trained, pair):
+  run = train.load_run(trained)
+  off, _ = pair
+  assert run.num_skills == 2 and run.obs_dim == off.obs_dim and run.act_dim == off.act_dim
+  assert run.env_name == off.env_name
+  np.testing.assert_array_equal(run.epsilons, [0.0, 1.0])
+  obs = jnp.asarray(off.observations[:7])
+  act = jax.jit(run.policy_apply)(obs, 1, 0)
+  chex.assert_shape(act, (7, off.act_dim))
+  many = jax.vmap(lambda z: run.policy_apply(obs, 0, z, jax.random.PRNGKey(0)))(jnp.arange(2))
+  chex.assert_shape(many, (2, 7, off.act_dim))
+  assert np.all(np.abs(many) < 1)
+  chex.assert_shape(run.expert_apply(obs), (7, off.act_dim))
+
+
+def test_same_command_again_resumes_and_changes_nothing(trained, data_dir):
+  before = {p: p.stat().st_mtime_ns for p in (trained / "checkpoints").iterdir()}
+  assert cli_main(["train", "--data", str(data_dir), "--out", str(trained), *TINY]) == 0
+  assert {p: p.stat().st_mtime_ns for p in (trained / "checkpoints").iterdir()} == before
+  assert [r["outer_step"] for r in _records(trained)] == [1, 2, 3, 4]
+
+
+def test_killed_and_resumed_run_equals_uninterrupted(trained, pair, tmp_path):
+  off, ex = pair
+  run = tmp_path / "resumed"
+  out = train.fit(TINY_CFG, off, ex, run, stop_after=2, progress=False)
+  assert out["stopped"] and out["outer_step"] == 2
+  # A kill between writing metrics and saving a checkpoint leaves a record beyond it.
+  with open(run / "metrics.jsonl", "a") as f:
+    f.write(json.dumps({"outer_step": 3, "bogus": True, "time_s": 0}) + "\n")
+  train.fit(TINY_CFG, off, ex, run, progress=False)
+  assert _records(run) == _records(trained)
+  a, b = np.load(run / "ratios.npz"), np.load(trained / "ratios.npz")
+  np.testing.assert_array_equal(a["eta"], b["eta"])
+  np.testing.assert_array_equal(a["eta_expert"], b["eta_expert"])
+
+
+# ------------------------------------------------------------------ bad input
+def test_bad_options_are_user_errors(data_dir, tmp_path):
+  run = tmp_path / "bad"
+  with pytest.raises(UserError, match="epsilon"):
+    train.main(["--data", str(data_dir), "--out", str(run), *TINY, "--epsilon", "-1"])
+  with pytest.raises(UserError, match="2 skills"):
+    train.main(["--data", str(data_dir), "--out", str(run), *TINY, "--num-skills", "1"])
+  with pytest.raises(UserError, match="fixed-sigma"):
+    train.main(["--data", str(data_dir), "--out", str(run), *TINY, "--fixed-sigma", "1.5"])
+  with pytest.raises(UserError, match="--data"):
+    train.main(["--out", str(run)])
+  with pytest.raises(UserError, match="unknown config"):
+    train.main(["--data", str(data_dir), "--out", str(run), "--config", "nope"])
+  assert not run.exists()
+  assert cli_main(["train", "--data", str(data_dir), "--out", str(run), "--epsilon", "-1"]) == 2
+
+
+def test_dataset_violations_are_user_errors_before_any_output(data_dir, tmp_path):
+  broken = tmp_path / "broken"
+  broken.mkdir()
+  for name in ("offline.hdf5", "expert.hdf5"):
+    (broken / name).write_bytes((data_dir / name).read_bytes())
+  with h5py.File(broken / "offline.hdf5", "a") as f:
+    obs = f["observations"][:]
+    obs[3, 0] = np.nan
+    f["observations"][...] = obs
+  run = tmp_path / "run"
+  with pytest.raises(UserError, match="observations"):
+    train.main(["--data", str(broken), "--out", str(run), *TINY])
+  with pytest.raises(UserError, match="does not exist"):
+    train.main(["--data", str(tmp_path / "nowhere"), "--out", str(run), *TINY])
+  assert not run.exists()
+
+
+def test_run_folder_of_another_run_is_refused_untouched(trained, data_dir):
+  cfg_before = (trained / "config.json").read_bytes()
+  metrics_before = (trained / "metrics.jsonl").read_bytes()
+  with pytest.raises(UserError, match="another run.*grad_steps"):
+    train.main(["--data", str(data_dir), "--out", str(trained), *TINY, "--grad-steps", "5"])
+  assert (trained / "config.json").read_bytes() == cfg_before
+  assert (trained / "metrics.jsonl").read_bytes() == metrics_before
+
+
+def test_non_finite_loss_stops_naming_phase_and_step(pair, tmp_path):
+  off, ex = pair
+  run = tmp_path / "diverge"
+  cfg = dataclasses.replace(TINY_CFG, disc_lr=1e30, epsilon=(1.0,))
+  with pytest.raises(UserError, match=r"non-finite phase2/\w+ \(phase phase2\) at outer step 1"):
+    train.fit(cfg, off, ex, run, progress=False)
+  import orbax.checkpoint as ocp
+  assert ocp.CheckpointManager((run / "checkpoints").resolve()).latest_step() == 0
+
+
+# ------------------------------------------------------------------ the vmapped sweep
+def test_epsilon_vmapped_run_equals_separate_runs(tiny_trainer):
+  """One vmapped program over ε gives each ε's separate run (to float rounding).
+
+  Compared: every metric, the final ratios log η and the policy, discriminator and μ. Not the
+  value nets' raw parameters: the dual is invariant to V + c, so the output bias has a zero
+  gradient and Adam turns its rounding noise into lr-sized steps (a gauge, invisible in η).
+  """
+  from doi_jax.doi.trainer import stack
+  tr, data, log_eta_e = tiny_trainer
+  st = tr.init_doi(jax.random.PRNGKey(1))
+
+  def run(eps):
+    e = jnp.asarray(eps, jnp.float32)
+    fs = jnp.full(e.shape, jnp.nan)
+    s, m = jax.jit(lambda s: tr.run_chunk(s, e, fs, log_eta_e, data, jnp.int32(0),
+                                          jax.random.PRNGKey(5), 3))(stack(st, len(eps)))
+    log_eta = jax.jit(tr.final_log_ratios)(s, e, fs, log_eta_e, data)
+    return (s.policy.params, s.disc.params, s.mu.params, log_eta), m
+  both = run([0.0, 3.0])
+  for i, eps in enumerate([0.0, 3.0]):
+    one = run([eps])
+    chex.assert_trees_all_close(jax.tree.map(lambda x: x[i], both), jax.tree.map(lambda x: x[0], one),
+                                rtol=1e-5, atol=1e-5)
+
+
+# ------------------------------------------------------------------ sharding
+SHARD_SCRIPT = textwrap.dedent("""
+    import dataclasses, json, sys
+    import jax, jax.numpy as jnp, numpy as np
+    from doi_jax.dataset import load_pair
+    from doi_jax.doi.config import DEFAULT
+    from doi_jax.doi.trainer import Normalizer, Trainer, make_mesh, put_data, stack
+    assert len(jax.devices()) == 4, jax.devices()
+    off, ex = load_pair(sys.argv[1])
+    cfg = dataclasses.replace(DEFAULT, **json.loads(sys.argv[2]))
+    out = {}
+    for ndev in (1, 4):
+      mesh = make_mesh(ndev)
+      data = put_data(off, ex, off.projection, Normalizer.fit(off.observations), mesh)
+      tr = Trainer(cfg, off.obs_dim, off.act_dim, len(off.projection), off.num_rows, mesh)
+      es, _, le = jax.jit(tr.precompute)(jax.random.PRNGKey(0), data)
+      st = stack(tr.init_doi(jax.random.PRNGKey(1)), 2)
+      eps, fs = jnp.array([0.0, 1.0]), jnp.full(2, jnp.nan)
+      chunk = jax.jit(lambda s: tr.run_chunk(s, eps, fs, le, data, jnp.int32(0), jax.random.PRNGKey(2), 2))
+      if ndev == 4:  # the batch really is split over the devices
+        hlo = chunk.lower(st).compile().as_text()
+        assert "all-reduce" in hlo, "no cross-device reduction: the batch is not sharded"
+      st, m = chunk(st)
+      out[ndev] = dict(log_eta_e=np.asarray(le), sigma=np.asarray(m["sigma_mu"]), phi=np.asarray(m["phi_kl"]),
+                       log_eta=np.asarray(jax.jit(tr.final_log_ratios)(st, eps, fs, le, data)))
+    for k in out[1]:
+      err = float(np.max(np.abs(out[1][k] - out[4][k])))
+      print(k, err)
+      assert err < 1e-3, (k, err)
+    print("OK")
+""")
+
+
+def test_four_devices_match_one_device(data_dir):
+  """Same numbers on a 4-device mesh as on 1 (tolerance 1e-3 absolute on log η, φ, σ: only the
+  order of floating-point reductions differs)."""
+  fields = {k: getattr(TINY_CFG, k) for k in ("num_skills", "grad_steps", "classifier_steps",
+                                              "expert_value_steps", "expert_policy_steps",
+                                              "value_hidden", "policy_hidden", "disc_hidden",
+                                              "classifier_hidden", "disdain_members")}
+  fields["batch_size"] = 32
+  env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
+  res = subprocess.run([sys.executable, "-c", SHARD_SCRIPT, str(data_dir), json.dumps(fields)],
+                       env=env, capture_output=True, text=True, timeout=300)
+  assert res.returncode == 0, res.stdout + res.stderr
+  assert "OK" in res.stdout
