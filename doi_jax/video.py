@@ -87,11 +87,13 @@ def write_video(path: str | os.PathLike, frames: np.ndarray, fps: float = 50.0) 
 def count_frames(path: str | os.PathLike) -> int:
   """Number of frames in a video file, by decoding it (for tests and sanity checks)."""
   import imageio.v2 as imageio
-  reader = imageio.get_reader(path)
-  try:
-    return sum(1 for _ in reader)
-  finally:
-    reader.close()
+  with warnings.catch_warnings():
+    warnings.filterwarnings("ignore", message="os.fork", category=RuntimeWarning)
+    reader = imageio.get_reader(path)
+    try:
+      return sum(1 for _ in reader)
+    finally:
+      reader.close()
 
 
 def render_clips(qpos: np.ndarray, height: int = 240, width: int = 320, render_fn=None,
