@@ -35,11 +35,10 @@ from doi_jax.doi.config import NAMED, DOIConfig
 from doi_jax.errors import UserError
 from doi_jax.fileio import JsonlWriter, atomic_path, write_json
 
-DESCRIPTION = """Train DOI skills offline (pre-compute the SMODICE expert, then the DOI loop).
-
-Required:  --data DIR (offline.hdf5 + expert.hdf5)   --out RUN (output folder)
-Optional:  --config NAME (default | paper; the fields below override it)
-Same command again = resume. The fields of the chosen config:"""
+DESCRIPTION = ("Train DOI skills offline (pre-compute the SMODICE expert, then the DOI loop). Required: "
+               "--data DIR (with offline.hdf5, expert.hdf5) and --out RUN (the run folder). Optional: "
+               "--config NAME (default | paper); the fields below override it. The same command again "
+               "resumes the run.")
 
 
 def maybe_initialize_distributed() -> None:

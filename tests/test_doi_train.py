@@ -172,6 +172,18 @@ def test_killed_and_resumed_run_equals_uninterrupted(trained, pair, tmp_path):
   np.testing.assert_array_equal(a["eta_expert"], b["eta_expert"])
 
 
+def test_smodice_dagger_variant_gives_one_eta_for_all_skills(pair, tmp_path):
+  off, ex = pair
+  run = tmp_path / "dagger"
+  train.fit(dataclasses.replace(TINY_CFG, variant="smodice-dagger"), off, ex, run, progress=False)
+  r = np.load(run / "ratios.npz")
+  assert r["eta"].shape[:2] == (1, 2)
+  np.testing.assert_array_equal(r["eta"][0, 0], r["eta"][0, 1])
+  np.testing.assert_array_equal(r["fixed_sigma"], [1.0])
+  assert all(np.all(np.asarray(rec["sigma_mu"]) == 1.0) for rec in _records(run))
+  assert "phase2/disc_loss" not in _records(run)[0]
+
+
 # ------------------------------------------------------------------ bad input
 def test_bad_options_are_user_errors(data_dir, tmp_path):
   run = tmp_path / "bad"

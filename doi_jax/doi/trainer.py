@@ -247,8 +247,13 @@ class Trainer:
     k1, k2, k3 = jax.random.split(key, 3)
     d, p = jnp.zeros((1, self.obs_dim)), jnp.zeros((1, self.proj_dim))
     mu = jnp.full((cfg.num_skills,), cfg.mu_init, jnp.float32)
+    values = self.value_net.init(k1, d)
+    if not self.use_disc:
+      # SMODICE†: every skill solves the same problem (R_z = log η_E); one shared initialisation
+      # makes them identical, so η_z is one answer for all z rather than Z noisy copies of it.
+      values = jax.tree.map(lambda x: jnp.broadcast_to(x[:1], x.shape), values)
     return DOIState(
-        value=init_learner(self.value_net.init(k1, d), self.tx["value"]),
+        value=init_learner(values, self.tx["value"]),
         disc=init_learner(self.disc_net.init(k2, p), self.tx["disc"]),
         policy=init_learner(self.policy_net.init(k3, d, jnp.zeros((1, cfg.num_skills))),
                             self.tx["policy"]),
