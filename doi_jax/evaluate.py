@@ -334,13 +334,16 @@ def offline_metrics(ratios: dict[str, np.ndarray], offline=None) -> dict:
       "behaviour_share": None,
   }
   if offline is not None and offline.num_rows == eta.shape[2]:
-    for key in ("skill", "checkpoint"):
+    shares = []
+    for key in ("skill", "checkpoint", "is_expert"):
       if key in offline.infos and offline.infos[key].ndim == 1:
         lab = np.asarray(offline.infos[key]).astype(np.int64)
         labels = np.unique(lab)
+        if len(labels) > 64:  # not a categorical label
+          continue
         share = np.stack([eta[:, :, lab == b].sum(axis=2) for b in labels], axis=-1) / eta.shape[2]
-        out["behaviour_share"] = {"by": f"infos/{key}", "labels": labels.tolist(), "share": share.tolist()}
-        break
+        shares.append({"by": f"infos/{key}", "labels": labels.tolist(), "share": share.tolist()})
+    out["behaviour_share"] = shares or None
   return out
 
 
@@ -722,8 +725,7 @@ def make_figures(res: RunResult, agg: dict, fig_dir: Path, prefix: str = "") -> 
 
   if res.log:
     steps = np.asarray([r["outer_step"] for r in res.log])
-    sig = np.asarray([r["sigma_mu"] for r in res.log], np.float64)
-    phi = np.asarray([r["phi_kl"] for r in res.log], np.float64)
+    sig, phi = _float_array([r["sigma_mu"] for r in res.log]), _float_array([r["phi_kl"] for r in res.log])
     titles = [panel_title(i) for i in range(e_count)]
     if not fixed and sig.ndim == 3 and sig.shape[1] == e_count:
       figures.over_training(fname("fig4a", "fig4a_sigma_mu"), steps, sig, titles, "σ(μ_z) (weight on imitation)",
@@ -742,6 +744,15 @@ def make_figures(res: RunResult, agg: dict, fig_dir: Path, prefix: str = "") -> 
     figures.table(fname("obstacle", "obstacle_table"), header, rows,
                   "Obstacle: success rate (episodes passing the box), 95% Wilson CI")
   return made
+
+
+def _float_array(x) -> np.ndarray:
+  """Nested lists from metrics.jsonl (None = NaN there) → float array."""
+  try:
+    return np.asarray(x, np.float64)
+  except TypeError:
+    return np.asarray(np.vectorize(lambda v: np.nan if v is None else v, otypes=[np.float64])(
+        np.asarray(x, dtype=object)), np.float64)
 
 
 def obstacle_rows(summary: dict) -> tuple[list[str], list[list[str]]]:
@@ -840,10 +851,10 @@ def report_sections(s: dict, agg: dict, figs: dict[str, str]) -> list[str]:
     L.append(f"| {lab} | {l1s} | " + " | ".join(f"{q['q50']:.3g}" for q in s["offline"]["eta_per_skill"][e]) + " |")
   q = s["offline"]["eta_expert"]
   L.append(f"\nExpert ratios η_E: median {q['q50']:.3g}, 5–95% [{q['q05']:.3g}, {q['q95']:.3g}], max {q['max']:.3g}.")
-  bs = s["offline"].get("behaviour_share")
-  if bs:
+  for bs in s["offline"].get("behaviour_share") or []:
     key = bs["by"].split("/")[1]
-    L += ["", f"Share of each skill's ratio mass on the data's behaviours ({bs['by']}; each row sums to 1):", "",
+    L += ["", f"Share of each skill's ratio mass on the data's rows by {bs['by']} (each row sums to 1; which part "
+          "of D_O the skill imitates):", "",
           "| entry | skill | " + " | ".join(f"data {key} {b}" for b in bs["labels"]) + " |",
           "|---|---|" + "---|" * len(bs["labels"])]
     for e, lab in enumerate(labels):
@@ -1007,8 +1018,14 @@ def main(argv: list[str] | None = None) -> int:
   videos: list[str] = []
   if not cfg.no_video and main_res.qpos is not None:
     t0 = time.time()
-    videos = make_videos(main_res, cfg, out_dir / "videos")
-    _log(f"{len(videos)} videos in {time.time() - t0:.1f} s")
+    try:
+      videos = make_videos(main_res, cfg, out_dir / "videos")
+      _log(f"{len(videos)} videos in {time.time() - t0:.1f} s")
+    except Exception as e:  # a missing GL backend must not cost the numbers: report it and write the rest
+      msg = (f"videos failed ({type(e).__name__}: {e}); MUJOCO_GL={os.environ.get('MUJOCO_GL')} — try "
+             "MUJOCO_GL=osmesa or egl, or --no-video")
+      _log(msg)
+      main_res.summary["notes"].append(msg)
 
   report = {
       **main_res.summary,

@@ -151,7 +151,7 @@ def test_eval_without_simulator_writes_offline_metrics_and_figures(synthetic_run
   assert ev["online"] is None and ev["obstacle"] is None and ev["videos"] == []
   assert ev["env"] == "point_mass_synthetic"
   assert len(ev["offline"]["l1_pairwise"]) == 2 and all(v >= 0 for v in ev["offline"]["l1_pairwise"])
-  assert ev["offline"]["behaviour_share"]["by"] == "infos/skill"
+  assert [b["by"] for b in ev["offline"]["behaviour_share"]] == ["infos/skill", "infos/is_expert"]
   assert ev["seeds"]["aggregate"]["l1_pairwise"]["n"] == 2
   for key in ("fig2a", "fig2b", "fig4a", "fig4b"):
     assert (synthetic_run / "figures" / ev["figures"][key]).stat().st_size > 1000
