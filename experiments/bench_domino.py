@@ -23,10 +23,11 @@ import jax
 # shim must exist before brax.training is imported.
 if not hasattr(jax, "device_put_replicated"):
   def _device_put_replicated(x, devices):
-    import jax.numpy as jnp
-    return jax.tree.map(lambda a: jax.device_put(jnp.stack([a] * len(devices)), devices[0])
-                        if len(devices) == 1 else
-                        jax.device_put_sharded([a] * len(devices), devices), x)
+    """`x` stacked once per device on a new leading axis, one slice per device (the pmap layout)."""
+    import numpy as np
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+    sharding = NamedSharding(Mesh(np.asarray(devices), ("d",)), PartitionSpec("d"))
+    return jax.tree.map(lambda a: jax.device_put(np.stack([np.asarray(a)] * len(devices)), sharding), x)
   jax.device_put_replicated = _device_put_replicated
 
 import jax.numpy as jnp  # noqa: E402
@@ -59,10 +60,10 @@ def bench_brax(env, args) -> dict:
   steps_per_iter = args.num_envs * args.unroll
   t = time.perf_counter()
   ppo.train(
-      environment=env, num_timesteps=2 * args.iterations * steps_per_iter, episode_length=250,
+      environment=env, num_timesteps=3 * args.iterations * steps_per_iter, episode_length=250,
       num_envs=args.num_envs, unroll_length=args.unroll, batch_size=args.num_envs // args.minibatches,
       num_minibatches=args.minibatches, num_updates_per_batch=args.epochs, learning_rate=1e-3,
-      entropy_cost=0.01, discounting=0.99, normalize_observations=True, num_evals=3, run_evals=False,
+      entropy_cost=0.01, discounting=0.99, normalize_observations=True, num_evals=4, run_evals=False,
       network_factory=functools.partial(ppo_networks.make_ppo_networks,
                                         policy_hidden_layer_sizes=tuple(args.hidden),
                                         value_hidden_layer_sizes=tuple(args.hidden)),

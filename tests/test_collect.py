@@ -99,6 +99,8 @@ def test_resume_after_interruptions_gives_the_same_files(collection, tmp_path):
     collect.collect(CFG, out, progress=False, interrupt=interrupt)
   assert not (out / "offline.hdf5").exists() and not list(out.glob("*.tmp"))
   collect.collect(CFG, out, progress=False)
+  iters = [json.loads(line)["iteration"] for line in (out / "training" / "metrics.jsonl").read_text().splitlines()]
+  assert iters == sorted(set(iters)) and iters[-1] == CFG.domino.num_iterations
   for name in collect.DATA_FILES:
     (a, a_attrs), (b, b_attrs) = _arrays(ref_dir / name), _arrays(out / name)
     assert a.keys() == b.keys()
@@ -139,3 +141,27 @@ def test_bad_input_messages(tmp_path, collection):
   afile.write_text("")
   with pytest.raises(UserError, match="not a folder"):
     collect.collect(CFG, afile, progress=False)
+
+
+@pytest.mark.slow
+def test_real_solo12_rows_load_as_a_dataset(tmp_path):
+  # The collection rollout on the real MJX env (untrained policy, 2 short windows): rows have the
+  # contract's shapes and the written file passes the loader.
+  import jax
+  from doi_jax.dataset import DatasetWriter
+  from doi_jax.domino import trainer
+  cfg = dataclasses.replace(NAMED["smoke"], episode_length=6, collect_envs=2)
+  env = trainer.make_env("solo12_locomotion", cfg.command, cfg.episode_length)
+  tr = trainer.Trainer(env, cfg.domino)
+  pol = trainer.policy_tree(tr.init(jax.random.PRNGKey(0)))
+  stack = lambda t: jax.tree.map(lambda x: np.stack([x] * len(cfg.domino.checkpoint_iters)), t)
+  chunk_fn = collect.make_chunk_fn(env, tr.policy, cfg.episode_length)
+  spec = np.array([[0, 3, 0], [5, 0, 1]])
+  rows = jax.device_get(chunk_fn(stack(pol["actor"]), stack(pol["normalizer"]), spec, jax.random.PRNGKey(1)))
+  out = collect.rows_of_chunk(rows, spec, 2, cfg.domino.checkpoint_iters)
+  assert out["observations"].shape == (12, 48) and out["infos/qpos"].shape == (12, 19)
+  assert out["infos/qvel"].shape == (12, 18) and np.all(np.isfinite(out["observations"]))
+  with DatasetWriter(tmp_path / "offline.hdf5", {"env": "solo12_locomotion", "projection": [0, 1, 5]}) as w:
+    w.append(out)
+  data = load_offline(tmp_path / "offline.hdf5")
+  assert data.timeouts[[5, 11]].all() and data.infos["skill"].tolist() == [3] * 6 + [0] * 6

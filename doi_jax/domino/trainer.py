@@ -359,6 +359,17 @@ def _scalars(prefix: str, value) -> dict[str, float]:
   return {f"{prefix}/skill_{i}": float(x) for i, x in enumerate(v.reshape(-1))}
 
 
+def _truncate_log(path: Path, iteration: int) -> None:
+  """Drops records past `iteration` (logged after the checkpoint a resumed run restarts from)."""
+  if not path.exists():
+    return
+  from doi_jax.fileio import atomic_path
+  keep = [line for line in path.read_text().splitlines()
+          if line.strip() and json.loads(line).get("iteration", 0) <= iteration]
+  with atomic_path(path) as tmp:
+    tmp.write_text("".join(line + "\n" for line in keep))
+
+
 def train(env, cfg: DominoConfig, out_dir, progress: bool = True, stop_after: int | None = None) -> Trainer:
   """Trains (or resumes) into `out_dir` (policies/, resume/, metrics.jsonl, tb/, done.json).
 
@@ -392,6 +403,7 @@ def train(env, cfg: DominoConfig, out_dir, progress: bool = True, stop_after: in
   if it == 0 and 0 in cfg.checkpoint_iters:
     ckpts.save_policy(state, 0)
   steps_per_iter = cfg.num_envs * cfg.unroll_length
+  _truncate_log(out / "metrics.jsonl", it)
   writer, tb = JsonlWriter(out / "metrics.jsonl"), SummaryWriter(str(out / "tb"))
   bar = tqdm(total=n_total, initial=it, desc="domino", unit="it", disable=not progress, dynamic_ncols=True)
   try:
