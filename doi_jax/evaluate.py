@@ -991,7 +991,10 @@ def _evaluate_group(run: Path, seeds: list[Path], cfg: EvalConfig, data_dir: Pat
 
 def main(argv: list[str] | None = None) -> int:
   argv = list(sys.argv[1:] if argv is None else argv)
-  cfg = parse(argv)
+  try:
+    cfg = parse(argv)
+  except SystemExit as e:  # --help, or tyro's own usage message
+    return int(e.code or 0)
   run = _check_run_dir(cfg.run)
   out_dir = Path(cfg.out) if cfg.out else run
   _set_gl_backend()

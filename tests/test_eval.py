@@ -161,23 +161,33 @@ def test_eval_without_simulator_writes_offline_metrics_and_figures(synthetic_run
     assert f"figures/{f}" in report
 
 
-def test_eval_bad_input_is_a_user_error(synthetic_run, tmp_path, capsys):
+def test_eval_bad_input_is_a_user_error(tmp_path, capsys):
+  """Every refusal names the file or option. (A hand-made run folder: the checks come before any training output
+  is read, and a separate fixture keeps this test off the training's CPU budget under pytest-xdist.)"""
+  run = tmp_path / "run"
+  run.mkdir()
+  (run / "config.json").write_text(json.dumps({"config": {"fixed_sigma": []}, "dataset": {"env": None}}))
   with pytest.raises(UserError, match="does not exist"):
     evaluate.main(["--run", str(tmp_path / "nope")])
-  half = tmp_path / "half"
-  shutil.copytree(synthetic_run, half, ignore=shutil.ignore_patterns("ratios.npz"))
   with pytest.raises(UserError, match="ratios.npz"):
-    evaluate.main(["--run", str(half)])
-  assert cli_main(["eval", "--run", str(half)]) == 2
+    evaluate.main(["--run", str(run)])
+  assert cli_main(["eval", "--run", str(run)]) == 2
   assert "ratios.npz" in capsys.readouterr().err
-  with pytest.raises(UserError, match="seed 2"):
-    evaluate.main(["--run", str(synthetic_run), "--seeds", "3"])
+  np.savez(run / "ratios.npz", epsilon=np.array([0.0, 1.0]), eta=np.ones((2, 2, 5)), eta_expert=np.ones(4))
+  with pytest.raises(UserError, match="shapes disagree"):
+    evaluate.main(["--run", str(run)])
+  np.savez(run / "ratios.npz", epsilon=np.array([0.0, 1.0]), eta=np.ones((2, 2, 5)), eta_expert=np.ones(5),
+           fixed_sigma=np.full(2, np.nan))
+  with pytest.raises(UserError, match="no run folder for seed 1"):
+    evaluate.main(["--run", str(run), "--seeds", "3"])
   with pytest.raises(UserError, match="offline.hdf5"):
-    evaluate.main(["--run", str(synthetic_run), "--data", str(tmp_path)])
+    evaluate.main(["--run", str(run), "--data", str(tmp_path)])
   with pytest.raises(UserError, match="--run is required"):
     evaluate.main([])
   with pytest.raises(UserError, match="not a fixed σ"):
-    evaluate.main(["--run", str(synthetic_run), "--fixed-sigma-run", str(synthetic_run)])
+    evaluate.main(["--run", str(run), "--fixed-sigma-run", str(run)])
+  with pytest.raises(UserError, match="--video-format"):
+    evaluate.main(["--run", str(run), "--video-format", "avi"])
 
 
 def _write_tiny_solo12_data(d: Path, n_ep: int = 6, t_len: int = 10) -> Path:
