@@ -80,6 +80,24 @@ def gaussian_entropy(log_std):
   return jnp.sum(log_std + 0.5 * jnp.log(2.0 * jnp.pi * jnp.e), axis=-1)
 
 
+def tanh_log_det_jacobian(u):
+  """`Σ log(1 − tanh(u)²)` over the last axis, computed stably."""
+  return jnp.sum(2.0 * (jnp.log(2.0) - u - jax.nn.softplus(-2.0 * u)), axis=-1)
+
+
+def entropy(mean, log_std, noise, kind: str):
+  """Entropy bonus of the action distribution, `[...]`.
+
+  Gaussian entropy, plus for tanh the expected log-Jacobian at a reparameterised sample
+  `u = mean + std·noise` (Brax's estimate): the pre-squash entropy alone grows without bound
+  by saturating the actions at ±1; the Jacobian term makes saturation cost entropy.
+  """
+  h = gaussian_entropy(log_std)
+  if kind == "tanh":
+    h = h + tanh_log_det_jacobian(mean + jnp.exp(log_std) * noise)
+  return h
+
+
 def gaussian_kl(mean_old, log_std_old, mean_new, log_std_new):
   """KL(old || new) of diagonal Gaussians, summed over A (adaptive step size)."""
   var_old, var_new = jnp.exp(2 * log_std_old), jnp.exp(2 * log_std_new)

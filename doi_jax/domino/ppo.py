@@ -81,7 +81,8 @@ class Batch(NamedTuple):
 
 
 def ppo_loss(params, normalizer, batch: Batch, actor, critic, num_skills: int, clip_eps: float,
-             value_clip: float, entropy_coef: float, value_coef: float, obs_clip: float):
+             value_clip: float, entropy_coef: float, value_coef: float, obs_clip: float,
+             action_dist: str = "tanh"):
   """Clipped surrogate + (clipped) value loss − entropy bonus. Returns (loss, metrics)."""
   x = networks.policy_input(normalize(normalizer, batch.obs, obs_clip), batch.skill, num_skills)
   mean, log_std = actor.apply(params["actor"], x)
@@ -97,7 +98,9 @@ def ppo_loss(params, normalizer, batch: Batch, actor, critic, num_skills: int, c
     v_clipped = batch.values + jnp.clip(values - batch.values, -value_clip, value_clip)
     v_loss = jnp.maximum(v_loss, (v_clipped - batch.returns) ** 2)
   value_loss = 0.5 * jnp.mean(jnp.sum(v_loss, axis=-1))
-  entropy = jnp.mean(networks.gaussian_entropy(log_std))
+  # The behaviour noise of each sample, reused as the reparameterised sample of the entropy.
+  noise = jax.lax.stop_gradient((batch.u - batch.mean) * jnp.exp(-batch.log_std))
+  entropy = jnp.mean(networks.entropy(mean, log_std, noise, action_dist))
   kl = jnp.mean(networks.gaussian_kl(batch.mean, batch.log_std, mean, log_std))
   loss = policy_loss + value_coef * value_loss - entropy_coef * entropy
   metrics = dict(policy_loss=policy_loss, value_loss=value_loss, entropy=entropy, kl=kl,

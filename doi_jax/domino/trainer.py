@@ -231,7 +231,8 @@ class Trainer:
                      advantage=flat(advantage), returns=flat(jnp.stack([ret_ext, ret_int], -1)),
                      values=flat(values))
     loss_fn = lambda p, b: ppo.ppo_loss(p, normalizer, b, self.actor, self.critic, K, cfg.clip_eps,
-                                        cfg.value_clip, cfg.entropy_coef, cfg.value_coef, cfg.obs_clip)
+                                        cfg.value_clip, cfg.entropy_coef, cfg.value_coef, cfg.obs_clip,
+                                        cfg.action_dist)
     grad_fn = jax.grad(loss_fn, has_aux=True)
     mb = n // cfg.num_minibatches
 
