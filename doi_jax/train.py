@@ -24,7 +24,6 @@ import math
 import os
 import sys
 import time
-from functools import partial
 from pathlib import Path
 from typing import Any, Callable
 
@@ -172,7 +171,7 @@ def fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name: str | No
   import jax
   import jax.numpy as jnp
   jax.config.update("jax_default_matmul_precision", cfg.matmul_precision)
-  from doi_jax.doi.trainer import Normalizer, Trainer, make_mesh, put_data, stack
+  from doi_jax.doi.trainer import Normalizer, get_trainer, make_mesh, put_data, stack
 
   cfg.validate()
   record = run_record(cfg, offline, config_name, data_dir)
@@ -184,7 +183,7 @@ def fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name: str | No
   mesh = make_mesh(num_devices)
   norm = Normalizer.fit(offline.observations)
   data = put_data(offline, expert, offline.projection, norm, mesh)
-  tr = Trainer(cfg, offline.obs_dim, offline.act_dim, len(offline.projection), offline.num_rows, mesh)
+  tr = get_trainer(cfg, offline.obs_dim, offline.act_dim, len(offline.projection), offline.num_rows, mesh)
   is_main = jax.process_index() == 0
 
   # Everything is validated: from here on, outputs are written.
@@ -204,10 +203,10 @@ def fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name: str | No
   if latest is not None:
     tree = ckpt.restore(latest, target())
     expert_state, states, step = tree["expert"], tree["doi"], int(tree["outer_step"])
-    log_eta_e = jax.jit(tr.expert_log_ratios)(expert_state, data)
+    log_eta_e = tr.expert_log_ratios_jit(expert_state, data)
     _truncate_metrics(run_dir / "metrics.jsonl", step)
   else:
-    expert_state, pre_metrics, log_eta_e = jax.jit(tr.precompute)(pre_key, data)
+    expert_state, pre_metrics, log_eta_e = tr.precompute_jit(pre_key, data)
     pre_metrics = jax.tree.map(np.asarray, pre_metrics)
     bad = _first_nonfinite(pre_metrics, 0)
     if bad:
@@ -222,13 +221,6 @@ def fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name: str | No
     ckpt.save(0, {"expert": expert_state, "doi": states, "outer_step": jnp.int32(0),
                   "obs_mean": jnp.asarray(norm.mean), "obs_std": jnp.asarray(norm.std)})
 
-  compiled: dict[int, Callable] = {}
-
-  def chunk_fn(n: int):
-    if n not in compiled:
-      compiled[n] = jax.jit(partial(tr.run_chunk, num_steps=n), donate_argnums=0)
-    return compiled[n]
-
   eps_j, fs_j = jnp.asarray(eps_arr), jnp.asarray(fs_arr)
   writer = JsonlWriter(run_dir / "metrics.jsonl") if is_main else None
   tb = _tb(run_dir / "tb") if is_main else None
@@ -236,7 +228,7 @@ def fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name: str | No
   try:
     while step < cfg.outer_steps:
       n = min(cfg.checkpoint_every - step % cfg.checkpoint_every, cfg.outer_steps - step)
-      new_states, m = chunk_fn(n)(states, eps_j, fs_j, log_eta_e, data, jnp.int32(step), run_key)
+      new_states, m = tr.chunk_jit(n)(states, eps_j, fs_j, log_eta_e, data, jnp.int32(step), run_key)
       m = jax.tree.map(np.asarray, m)
       bad = _first_nonfinite(m, 1)
       if bad:
@@ -269,7 +261,7 @@ def fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name: str | No
       tb.close()
     ckpt.close()
 
-  log_eta = np.asarray(jax.jit(tr.final_log_ratios)(states, eps_j, fs_j, log_eta_e, data))
+  log_eta = np.asarray(tr.final_log_ratios_jit(states, eps_j, fs_j, log_eta_e, data))
   if is_main:
     with atomic_path(run_dir / "ratios.npz", suffix=".tmp.npz") as tmp:
       np.savez(tmp, epsilon=eps_arr, fixed_sigma=fs_arr, eta_expert=np.exp(np.asarray(log_eta_e)),

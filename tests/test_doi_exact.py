@@ -201,18 +201,11 @@ def sigma_runs(tmp_path_factory):
   return jax.tree.map(np.asarray, m)
 
 
-def test_epsilon_zero_pins_sigma_to_one(sigma_runs):
-  s = sigma_runs["sigma_mu"][0]  # [steps, Z]
-  assert np.all(np.diff(s, axis=0) >= 0)
-  assert np.all(s[-1] > 0.999)
-
-
-def test_loose_epsilon_lets_sigma_fall(sigma_runs):
-  s = sigma_runs["sigma_mu"][1]
-  assert np.all(np.diff(s, axis=0) <= 0)
-  assert np.all(s[-1] < 0.01)
-  assert np.all(sigma_runs["phi_kl"][1] < 100.0)  # the constraint is slack
-
-
-def test_fixed_sigma_stays_fixed(sigma_runs):
+def test_lagrange_multipliers(sigma_runs):
+  """ε = 0 pins σ(μ) to 1; a loose ε lets σ(μ) fall; a fixed σ stays put (one vmapped run)."""
+  s0 = sigma_runs["sigma_mu"][0]  # [steps, Z], ε = 0: φ > 0 = ε always
+  assert np.all(np.diff(s0, axis=0) >= 0) and np.all(s0[-1] > 0.999)
+  s1 = sigma_runs["sigma_mu"][1]  # ε = 100: the constraint is slack
+  assert np.all(sigma_runs["phi_kl"][1] < 100.0)
+  assert np.all(np.diff(s1, axis=0) <= 0) and np.all(s1[-1] < 0.01)
   np.testing.assert_allclose(sigma_runs["sigma_mu"][2], 0.3, atol=1e-7)

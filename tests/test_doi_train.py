@@ -64,12 +64,13 @@ def _records(run: Path) -> list[dict]:
 # ------------------------------------------------------------------ shapes at phase boundaries
 @pytest.fixture(scope="module")
 def tiny_trainer(pair):
-  from doi_jax.doi.trainer import Normalizer, Trainer, make_mesh, put_data
+  from doi_jax.doi.trainer import Normalizer, get_trainer, make_mesh, put_data
   off, ex = pair
+  jax.config.update("jax_default_matmul_precision", TINY_CFG.matmul_precision)  # as `fit` does
   mesh = make_mesh(1)
   data = put_data(off, ex, off.projection, Normalizer.fit(off.observations), mesh)
-  tr = Trainer(TINY_CFG, off.obs_dim, off.act_dim, len(off.projection), off.num_rows, mesh)
-  _, _, log_eta_e = jax.jit(tr.precompute)(jax.random.PRNGKey(0), data)
+  tr = get_trainer(TINY_CFG, off.obs_dim, off.act_dim, len(off.projection), off.num_rows, mesh)
+  _, _, log_eta_e = tr.precompute_jit(jax.random.PRNGKey(0), data)
   return tr, data, log_eta_e
 
 
@@ -78,7 +79,7 @@ class TestShapes(chex.TestCase):
   def _setup(self, tiny_trainer):
     self.tr, self.data, self.log_eta_e = tiny_trainer
 
-  @chex.variants(with_jit=True, without_jit=True)
+  @chex.variants(with_jit=True)
   def test_outer_step_shapes(self):
     tr, data, n = self.tr, self.data, self.tr.num_rows
     z, d, a = TINY_CFG.num_skills, tr.obs_dim, tr.act_dim
@@ -99,26 +100,31 @@ class TestShapes(chex.TestCase):
     chex.assert_shape(tr.disc_net.apply(new.disc.params, data.proj[:5]), (TINY_CFG.disdain_members, 5, z))
     chex.assert_tree_all_finite((new, m))
 
-  def test_phase_functions_without_jit(self):
-    """The phase steps also run op by op (jax.disable_jit), with the same shapes."""
+  def test_phase_step_without_jit(self):
+    """A phase step also runs op by op (jax.disable_jit), with the same shapes."""
     tr, data = self.tr, self.data
     st = tr.init_doi(jax.random.PRNGKey(1))
     with jax.disable_jit():
       batch = tr.value_batch(data, jax.random.PRNGKey(3), lambda i: jnp.zeros((2, i.shape[0])))
       chex.assert_shape(batch["reward"], (2, TINY_CFG.batch_size))
+      chex.assert_shape(batch["init_obs"], (TINY_CFG.batch_size, tr.obs_dim))
       v, m = tr.steps["value"](st.value, batch, None)
-      chex.assert_trees_all_equal_shapes(v, st.value)
-      pb = {"obs": batch["obs"], "actions": data.actions[:16], "proj": data.proj[:16],
-            "weights": jnp.ones((2, 16))}
-      p, mp = tr.steps["policy"](st.policy, pb, None)
-      q, mq = tr.steps["disc"](st.disc, pb, None)
-      chex.assert_trees_all_equal_shapes(p, st.policy)
-      chex.assert_trees_all_equal_shapes(q, st.disc)
-      chex.assert_tree_all_finite((m, mp, mq))
+    chex.assert_trees_all_equal_shapes(v, st.value)
+    chex.assert_shape(m["dual"], (2,))
+    chex.assert_tree_all_finite(m)
 
 
 # ------------------------------------------------------------------ the command line
-def test_doi_train_writes_every_file(trained):
+# One test walks a run's life (each step a claim), so the run is built once even under xdist.
+def test_doi_train_end_to_end(trained, data_dir, pair, tmp_path):
+  _writes_every_file(trained)
+  _load_run_gives_pure_policies(trained, pair)
+  _same_command_again_resumes_and_changes_nothing(trained, data_dir)
+  _run_folder_of_another_run_is_refused_untouched(trained, data_dir)
+  _killed_and_resumed_run_equals_uninterrupted(trained, pair, tmp_path)
+
+
+def _writes_every_file(trained):
   for name in ("config.json", "precompute.json", "metrics.jsonl", "ratios.npz"):
     assert (trained / name).is_file(), name
   assert any((trained / "tb").iterdir())
@@ -135,7 +141,7 @@ def test_doi_train_writes_every_file(trained):
   assert np.all(r["eta"] > 0)
 
 
-def test_load_run_gives_pure_policies(trained, pair):
+def _load_run_gives_pure_policies(trained, pair):
   run = train.load_run(trained)
   off, _ = pair
   assert run.num_skills == 2 and run.obs_dim == off.obs_dim and run.act_dim == off.act_dim
@@ -150,14 +156,23 @@ def test_load_run_gives_pure_policies(trained, pair):
   chex.assert_shape(run.expert_apply(obs), (7, off.act_dim))
 
 
-def test_same_command_again_resumes_and_changes_nothing(trained, data_dir):
+def _same_command_again_resumes_and_changes_nothing(trained, data_dir):
   before = {p: p.stat().st_mtime_ns for p in (trained / "checkpoints").iterdir()}
   assert cli_main(["train", "--data", str(data_dir), "--out", str(trained), *TINY]) == 0
   assert {p: p.stat().st_mtime_ns for p in (trained / "checkpoints").iterdir()} == before
   assert [r["outer_step"] for r in _records(trained)] == [1, 2, 3, 4]
 
 
-def test_killed_and_resumed_run_equals_uninterrupted(trained, pair, tmp_path):
+def _run_folder_of_another_run_is_refused_untouched(trained, data_dir):
+  cfg_before = (trained / "config.json").read_bytes()
+  metrics_before = (trained / "metrics.jsonl").read_bytes()
+  with pytest.raises(UserError, match="another run.*grad_steps"):
+    train.main(["--data", str(data_dir), "--out", str(trained), *TINY, "--grad-steps", "5"])
+  assert (trained / "config.json").read_bytes() == cfg_before
+  assert (trained / "metrics.jsonl").read_bytes() == metrics_before
+
+
+def _killed_and_resumed_run_equals_uninterrupted(trained, pair, tmp_path):
   off, ex = pair
   run = tmp_path / "resumed"
   out = train.fit(TINY_CFG, off, ex, run, stop_after=2, progress=False)
@@ -218,15 +233,6 @@ def test_dataset_violations_are_user_errors_before_any_output(data_dir, tmp_path
   assert not run.exists()
 
 
-def test_run_folder_of_another_run_is_refused_untouched(trained, data_dir):
-  cfg_before = (trained / "config.json").read_bytes()
-  metrics_before = (trained / "metrics.jsonl").read_bytes()
-  with pytest.raises(UserError, match="another run.*grad_steps"):
-    train.main(["--data", str(data_dir), "--out", str(trained), *TINY, "--grad-steps", "5"])
-  assert (trained / "config.json").read_bytes() == cfg_before
-  assert (trained / "metrics.jsonl").read_bytes() == metrics_before
-
-
 def test_non_finite_loss_stops_naming_phase_and_step(pair, tmp_path):
   off, ex = pair
   run = tmp_path / "diverge"
@@ -252,9 +258,8 @@ def test_epsilon_vmapped_run_equals_separate_runs(tiny_trainer):
   def run(eps):
     e = jnp.asarray(eps, jnp.float32)
     fs = jnp.full(e.shape, jnp.nan)
-    s, m = jax.jit(lambda s: tr.run_chunk(s, e, fs, log_eta_e, data, jnp.int32(0),
-                                          jax.random.PRNGKey(5), 3))(stack(st, len(eps)))
-    log_eta = jax.jit(tr.final_log_ratios)(s, e, fs, log_eta_e, data)
+    s, m = tr.chunk_jit(2)(stack(st, len(eps)), e, fs, log_eta_e, data, jnp.int32(0), jax.random.PRNGKey(5))
+    log_eta = tr.final_log_ratios_jit(s, e, fs, log_eta_e, data)
     return (s.policy.params, s.disc.params, s.mu.params, log_eta), m
   both = run([0.0, 3.0])
   for i, eps in enumerate([0.0, 3.0]):

@@ -18,6 +18,7 @@ The same code runs on 1 or N devices (and hosts, see doi_jax/train.py).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any
 
@@ -138,6 +139,19 @@ class Trainer:
                                         cfg.gp_weight),
     )
     self.phase3 = lagrange.make_phase3(self.tx["mu"], cfg.grad_steps, cfg.mu_clip)
+    # Compiled entry points, kept on the (cached, see get_trainer) trainer so that a second run
+    # of the same configuration in one process (resume, sweep scripts, tests) compiles nothing.
+    self.precompute_jit = jax.jit(self.precompute)
+    self.expert_log_ratios_jit = jax.jit(self.expert_log_ratios)
+    self.final_log_ratios_jit = jax.jit(self.final_log_ratios)
+    self._chunk_jits: dict[int, Any] = {}
+
+  def chunk_jit(self, num_steps: int):
+    """jit(run_chunk) for `num_steps` outer steps (states donated)."""
+    if num_steps not in self._chunk_jits:
+      self._chunk_jits[num_steps] = jax.jit(
+          functools.partial(self.run_chunk, num_steps=num_steps), donate_argnums=0)
+    return self._chunk_jits[num_steps]
 
   # ---------------------------------------------------------------- helpers
   def shard_rows(self, idx: jax.Array) -> jax.Array:
@@ -345,6 +359,13 @@ class Trainer:
     """log η [E, Z, N] of the sweep's states."""
     del epsilon
     return jax.vmap(lambda s, f: self.skill_log_ratios(s, f, log_eta_e, data))(states, fixed_sigma)
+
+
+@functools.lru_cache(maxsize=8)
+def get_trainer(cfg: DOIConfig, obs_dim: int, act_dim: int, proj_dim: int, num_rows: int,
+                mesh: Mesh) -> Trainer:
+  """A Trainer per (config, shapes, mesh), reused within the process with its compiled functions."""
+  return Trainer(cfg, obs_dim, act_dim, proj_dim, num_rows, mesh)
 
 
 def stack(tree: Any, n: int) -> Any:
