@@ -206,9 +206,15 @@ def prepare_out(out: Path, cfg, force: bool) -> None:
   resolved = configs.to_dict(cfg)
   if out.exists() and not out.is_dir():
     raise UserError(f"--out {str(out)!r} exists and is not a folder")
-  if force and out.exists() and any(out.iterdir()):
-    shutil.rmtree(out)
-  if out.exists() and any(out.iterdir()):
+  if force and out.exists():
+    # Only this command's own outputs are removed; anything else in the folder stays.
+    for name in ("collect.json", "training", *DATA_FILES):
+      p = out / name
+      if p.is_dir():
+        shutil.rmtree(p)
+      elif p.exists():
+        p.unlink()
+  elif out.exists() and any(out.iterdir()):
     meta = out / "collect.json"
     if not meta.exists():
       raise UserError(f"--out {str(out)!r} is not empty and holds no collect.json (not a collection); "
@@ -261,7 +267,6 @@ def collect(cfg, out, force: bool = False, progress: bool = True, *, stop_traini
   prepare_out(out, cfg, force)
   t0 = time.time()
   import jax
-  import numpy as onp
   from doi_jax.domino import trainer as domino
 
   env = domino.make_env(cfg.env, cfg.command, cfg.episode_length)
@@ -272,7 +277,7 @@ def collect(cfg, out, force: bool = False, progress: bool = True, *, stop_traini
   todo = [(i, name) for i, name in enumerate(DATA_FILES) if not (out / name).exists()]
   if todo:
     policies = domino.load_policies(tr, out / "training", cfg.domino.checkpoint_iters)
-    stack = lambda trees: jax.tree.map(lambda *x: onp.stack(x), *trees)
+    stack = lambda trees: jax.tree.map(lambda *x: np.stack(x), *trees)
     actors, norms = stack([p["actor"] for p in policies]), stack([p["normalizer"] for p in policies])
     chunk_fn = make_chunk_fn(env, tr.policy, cfg.episode_length)
     projection, names = _projection_and_names(cfg.env)

@@ -127,6 +127,12 @@ def test_bad_input_messages(tmp_path, collection):
   with pytest.raises(UserError, match="not empty.*--force"):
     collect.collect(CFG, full, progress=False)
   assert (full / "notes.txt").exists()
+  # --force replaces this command's own outputs only.
+  (full / "training").mkdir()
+  (full / "offline.hdf5").write_text("old")
+  collect.prepare_out(full, CFG, force=True)
+  assert (full / "notes.txt").exists() and not (full / "training").exists()
+  assert not (full / "offline.hdf5").exists() and (full / "collect.json").exists()
   other = dataclasses.replace(CFG, seed=1)
   with pytest.raises(UserError, match="different config.*seed"):
     collect.collect(other, collection[0], progress=False)
