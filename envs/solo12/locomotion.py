@@ -242,6 +242,10 @@ class Solo12Locomotion(Env):
     return State(pipeline_state=data, obs=obs, reward=zero, done=zero, metrics=metrics, info=info)
 
   def step(self, state: State, action: jax.Array) -> State:
+    return self.step_with_trace(state, action)[0]
+
+  def step_with_trace(self, state: State, action: jax.Array) -> tuple[State, jax.Array]:
+    """`step`, plus the joint angles after each physics substep f32[4, 12] (for tests of the lag)."""
     cfg = self.config
     info = dict(state.info)
     rng, k_push, k_obs = jax.random.split(info["rng"], 3)
@@ -254,7 +258,7 @@ class Solo12Locomotion(Env):
       data = data.replace(qvel=data.qvel.at[:2].add(jnp.where(do_push, kick, 0.0)))
     target = self._default_pose + C.ACTION_SCALE * action
     foot_pos_before = data.site_xpos[self._foot_sites]
-    data, buffer = self._physics(model, data, target, info["target_buffer"])
+    data, buffer, joint_trace = self._physics(model, data, target, info["target_buffer"])
     info["target_buffer"] = buffer
     info["rng"] = rng
 
@@ -298,7 +302,7 @@ class Solo12Locomotion(Env):
     obs = jnp.where(finite, obs, 0.0)  # a diverged env ends now; keep NaNs out of the learner's batch
     reward = jnp.where(finite, reward, 0.0)
     return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done.astype(jnp.float32),
-                         metrics=metrics, info=info)
+                         metrics=metrics, info=info), joint_trace
 
   # --- pieces -------------------------------------------------------------------------------------------------------
   def _randomized_model(self, friction: jax.Array, added_mass: jax.Array) -> mjx.Model:
@@ -311,7 +315,7 @@ class Solo12Locomotion(Env):
     return self.mjx_model.tree_replace({"geom_friction": geom_friction, "body_mass": body_mass})
 
   def _physics(self, model: mjx.Model, data: mjx.Data, target: jax.Array,
-               buffer: jax.Array) -> tuple[mjx.Data, jax.Array]:
+               buffer: jax.Array) -> tuple[mjx.Data, jax.Array, jax.Array]:
     """4 physics steps; the PD sees the target of `lag_steps` physics steps ago (ring buffer of past targets)."""
     lag = self.config.lag_steps
 
@@ -323,10 +327,11 @@ class Solo12Locomotion(Env):
       else:
         applied = target
       data = mjx.step(model, data.replace(ctrl=applied))
-      return (data, buffer), None
+      return (data, buffer), data.qpos[7:]
 
-    (data, buffer), _ = jax.lax.scan(substep, (data, buffer), None, length=C.N_SUBSTEPS)
-    return data, buffer
+    # The per-substep joint angles are dropped by jit's dead-code elimination when unused (plain `step`).
+    (data, buffer), joint_trace = jax.lax.scan(substep, (data, buffer), None, length=C.N_SUBSTEPS)
+    return data, buffer, joint_trace
 
   def _kinematic_info(self, data: mjx.Data, foot_vel: jax.Array) -> dict[str, jax.Array]:
     """Noise-free quantities for the info dict: projection, phi, base height, qpos, qvel."""
