@@ -148,6 +148,18 @@ class _Checkpoints:
     self.mngr.close()
 
 
+def _to_host(tree: Any) -> Any:
+  """Device arrays -> numpy; on several hosts gathers arrays that this process sees only in part."""
+  import jax
+  from jax.experimental import multihost_utils
+
+  def one(x):
+    if getattr(x, "is_fully_addressable", True):
+      return np.asarray(x)
+    return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+  return jax.tree.map(one, tree)
+
+
 def _first_nonfinite(metrics: dict[str, np.ndarray], step_axis: int) -> tuple[int, str] | None:
   """(step offset, key) of the earliest non-finite metric, or None."""
   best = None
@@ -207,7 +219,7 @@ def fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name: str | No
     _truncate_metrics(run_dir / "metrics.jsonl", step)
   else:
     expert_state, pre_metrics, log_eta_e = tr.precompute_jit(pre_key, data)
-    pre_metrics = jax.tree.map(np.asarray, pre_metrics)
+    pre_metrics = _to_host(pre_metrics)
     bad = _first_nonfinite(pre_metrics, 0)
     if bad:
       raise UserError(f"training diverged: non-finite {bad[1]} at pre-compute step {bad[0]}; "
@@ -229,7 +241,7 @@ def fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name: str | No
     while step < cfg.outer_steps:
       n = min(cfg.checkpoint_every - step % cfg.checkpoint_every, cfg.outer_steps - step)
       new_states, m = tr.chunk_jit(n)(states, eps_j, fs_j, log_eta_e, data, jnp.int32(step), run_key)
-      m = jax.tree.map(np.asarray, m)
+      m = _to_host(m)
       bad = _first_nonfinite(m, 1)
       if bad:
         raise UserError(
@@ -261,12 +273,12 @@ def fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name: str | No
       tb.close()
     ckpt.close()
 
-  log_eta = np.asarray(tr.final_log_ratios_jit(states, eps_j, fs_j, log_eta_e, data))
+  log_eta = _to_host(tr.final_log_ratios_jit(states, eps_j, fs_j, log_eta_e, data))
   if is_main:
     with atomic_path(run_dir / "ratios.npz", suffix=".tmp.npz") as tmp:
-      np.savez(tmp, epsilon=eps_arr, fixed_sigma=fs_arr, eta_expert=np.exp(np.asarray(log_eta_e)),
+      np.savez(tmp, epsilon=eps_arr, fixed_sigma=fs_arr, eta_expert=np.exp(_to_host(log_eta_e)),
                eta=np.exp(log_eta).astype(np.float32))
-  return {"outer_step": step, "log_eta": log_eta, "log_eta_expert": np.asarray(log_eta_e),
+  return {"outer_step": step, "log_eta": log_eta, "log_eta_expert": _to_host(log_eta_e),
           "states": states}
 
 

@@ -200,7 +200,7 @@ def test_smodice_dagger_variant_gives_one_eta_for_all_skills(pair, tmp_path):
 
 
 # ------------------------------------------------------------------ bad input
-def test_bad_options_are_user_errors(data_dir, tmp_path):
+def test_bad_options_are_user_errors(data_dir, tmp_path, capsys):
   run = tmp_path / "bad"
   with pytest.raises(UserError, match="epsilon"):
     train.main(["--data", str(data_dir), "--out", str(run), *TINY, "--epsilon", "-1"])
@@ -214,6 +214,8 @@ def test_bad_options_are_user_errors(data_dir, tmp_path):
     train.main(["--data", str(data_dir), "--out", str(run), "--config", "nope"])
   assert not run.exists()
   assert cli_main(["train", "--data", str(data_dir), "--out", str(run), "--epsilon", "-1"]) == 2
+  assert train.main(["--help"]) == 0
+  assert capsys.readouterr().out.count("--fixed-sigma") >= 1
 
 
 def test_dataset_violations_are_user_errors_before_any_output(data_dir, tmp_path):

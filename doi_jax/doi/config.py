@@ -115,10 +115,11 @@ PAPER = DOIConfig()
 
 DEFAULT = dataclasses.replace(
     PAPER,
-    batch_size=256, outer_steps=40, grad_steps=50,
+    batch_size=256, outer_steps=40, grad_steps=100,
     classifier_steps=1500, expert_value_steps=2000, expert_policy_steps=1500,
     value_hidden=(64, 64), policy_hidden=(64, 64), disc_hidden=(64, 64), classifier_hidden=(64, 64),
-    mu_lr=5e-3, checkpoint_every=10)
-"""Finishes in a few minutes on 2 CPU cores on a ~40k-row dataset (small nets, fewer steps)."""
+    value_lr=1e-3, disc_lr=1e-3, mu_lr=5e-3, checkpoint_every=10)
+"""Finishes in a few minutes on 2 CPU cores on a ~40k-row dataset (small nets, fewer steps; the
+larger value/discriminator learning rates make up for the 9× fewer outer steps × K)."""
 
 NAMED = {"default": DEFAULT, "paper": PAPER}
