@@ -160,6 +160,15 @@ def _to_host(tree: Any) -> Any:
   return jax.tree.map(one, tree)
 
 
+_PHASE_OF = {"phase1": "Phase 1", "phase2": "Phase 2", "phase3": "Phase 3", "eta_max": "Phase 1",
+             "eta_pair_l1": "Phase 1", "disdain_bonus": "Phase 2", "phi_kl": "Phase 3",
+             "sigma_mu": "Phase 3"}
+
+
+def _phase_of(key: str) -> str:
+  return _PHASE_OF.get(key.split("/")[0], key)
+
+
 def _first_nonfinite(metrics: dict[str, np.ndarray], step_axis: int) -> tuple[int, str] | None:
   """(step offset, key) of the earliest non-finite metric, or None."""
   best = None
@@ -245,7 +254,7 @@ def fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name: str | No
       bad = _first_nonfinite(m, 1)
       if bad:
         raise UserError(
-            f"training diverged: non-finite {bad[1]} (phase {bad[1].split('/')[0]}) at outer step "
+            f"training diverged: non-finite {bad[1]} ({_phase_of(bad[1])}) at outer step "
             f"{step + bad[0] + 1}; the last good checkpoint (outer step {step}) is kept in "
             f"{run_dir / 'checkpoints'}")
       states = new_states

@@ -194,7 +194,7 @@ def sigma_runs(tmp_path_factory):
   tr = Trainer(cfg, off.obs_dim, off.act_dim, len(off.projection), off.num_rows, mesh)
   _, _, log_eta_e = jax.jit(tr.precompute)(jax.random.PRNGKey(0), data)
   st = stack(tr.init_doi(jax.random.PRNGKey(1)), 3)
-  eps = jnp.array([0.0, 100.0, 0.0])
+  eps = jnp.array([0.0, 100.0, jnp.nan])  # a fixed-σ entry has no ε (as `--fixed-sigma` gives)
   fixed = jnp.array([jnp.nan, jnp.nan, 0.3])
   _, m = jax.jit(lambda s: tr.run_chunk(s, eps, fixed, log_eta_e, data, jnp.int32(0),
                                         jax.random.PRNGKey(2), 4))(st)
@@ -209,3 +209,5 @@ def test_lagrange_multipliers(sigma_runs):
   assert np.all(sigma_runs["phi_kl"][1] < 100.0)
   assert np.all(np.diff(s1, axis=0) <= 0) and np.all(s1[-1] < 0.01)
   np.testing.assert_allclose(sigma_runs["sigma_mu"][2], 0.3, atol=1e-7)
+  for k, v in sigma_runs.items():
+    assert np.all(np.isfinite(v)), k

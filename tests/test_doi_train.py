@@ -239,7 +239,7 @@ def test_non_finite_loss_stops_naming_phase_and_step(pair, tmp_path):
   off, ex = pair
   run = tmp_path / "diverge"
   cfg = dataclasses.replace(TINY_CFG, disc_lr=1e30, epsilon=(1.0,))
-  with pytest.raises(UserError, match=r"non-finite phase2/\w+ \(phase phase2\) at outer step 1"):
+  with pytest.raises(UserError, match=r"non-finite phase2/\w+ \(Phase 2\) at outer step 1"):
     train.fit(cfg, off, ex, run, progress=False)
   import orbax.checkpoint as ocp
   assert ocp.CheckpointManager((run / "checkpoints").resolve()).latest_step() == 0

@@ -44,6 +44,8 @@ def make_phase3(tx: optax.GradientTransformation, num_steps: int, mu_clip: float
 
   def phase3(learner: Learner, batch: dict, key: jax.Array):
     del key
+    # A fixed-σ entry may carry ε = NaN (no budget): its μ is discarded below; keep its loss finite.
+    batch = {**batch, "epsilon": jnp.nan_to_num(batch["epsilon"])}
     new, losses = jax.lax.scan(lambda c, _: step(c, batch), learner, None, length=num_steps)
     fixed = ~jnp.isnan(batch["fixed_sigma"])
     new = jax.tree.map(lambda a, b: jnp.where(fixed, a, b), learner, new)
