@@ -116,6 +116,13 @@ def test_single_env_shapes_under_jit(default_env):
       assert s.info[k].shape == shape and s.info[k].dtype == dtype, k
   assert set(nxt.metrics) == {f.name for f in dataclasses.fields(envs.solo12.RewardConfig)} - {
       "tracking_sigma", "base_height_target"}
+  # the switchable variants trace to the same interface: pushes on, no lag, no DR, no noise, sampled commands
+  variant = envs.make("solo12_locomotion", pushes=True, lag_steps=0, randomize=False, obs_noise=0.0)
+  s0 = jax.eval_shape(variant.reset, jax.random.PRNGKey(0))
+  s1 = jax.eval_shape(variant.step, s0, jax.ShapeDtypeStruct((12,), jnp.float32))
+  assert s1.obs.shape == (48,) and set(s1.info) == set(nxt.info)
+  with pytest.raises(UserError, match="lag_steps"):
+    envs.make("solo12_locomotion", lag_steps=-1)
 
 
 def test_batched_rollout_shapes(stand):

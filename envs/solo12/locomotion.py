@@ -47,6 +47,7 @@ import numpy as np
 from brax.envs.base import Env, State
 from mujoco import mjx
 
+from doi_jax.errors import UserError
 from envs.solo12 import constants as C
 
 
@@ -127,6 +128,26 @@ class LocomotionConfig:
   reward: RewardConfig = RewardConfig()
   """Reward scales."""
 
+  def __post_init__(self):
+    def bad(field, why):
+      raise UserError(f"LocomotionConfig.{field}: {why} (got {getattr(self, field)!r})")
+    if self.episode_length < 1:
+      bad("episode_length", "must be >= 1")
+    if self.lag_steps < 0:
+      bad("lag_steps", "must be >= 0 physics steps")
+    if self.push_interval < 1:
+      bad("push_interval", "must be >= 1 control step")
+    if self.obs_noise < 0:
+      bad("obs_noise", "must be >= 0")
+    for f in ("command_vx", "command_vy", "command_wz", "friction_range", "added_mass_range"):
+      lo_hi = getattr(self, f)
+      if len(lo_hi) != 2 or lo_hi[0] > lo_hi[1]:
+        bad(f, "must be a (lo, hi) pair with lo <= hi")
+    if self.fixed_command is not None and len(self.fixed_command) != 3:
+      bad("fixed_command", "must be (vx, vy, wz) or None")
+    if self.obstacle_height is not None and self.obstacle_height <= 0:
+      bad("obstacle_height", "must be > 0 m or None")
+
 
 def obstacle_geom_xml(height: float, width: float | None, distance: float, depth: float) -> str:
   """The MJCF geom of the obstacle box (collides with the robot like the floor does)."""
@@ -180,7 +201,6 @@ class Solo12Locomotion(Env):
     self._floor = m.geom(C.FLOOR_GEOM).id
     self._trunk_body = m.body(C.TRUNK_BODY).id
     self._foot_sites = np.array([m.site(f).id for f in C.FEET])
-    self._foot_bodies = m.site_bodyid[self._foot_sites]
     self._init_qpos = jnp.asarray(standing_qpos(m))
     self._default_pose = jnp.asarray(C.DEFAULT_POSE)
     self._noise = jnp.asarray(C.noise_vector(cfg.obs_noise))
@@ -191,7 +211,6 @@ class Solo12Locomotion(Env):
     # constants, so the masks below fold away under jit).
     self._fall_geoms = jnp.asarray([m.geom(g).id for g in C.FALL_GEOMS])
     self._foot_geoms = jnp.asarray([m.geom(f).id for f in C.FEET])
-    self._foot_radius = float(m.geom_size[m.geom(C.FEET[0]).id, 0])
 
   # --- brax Env interface -------------------------------------------------------------------------------------------
   @property
