@@ -142,8 +142,10 @@ def main(argv=None) -> int:
          "batch_size": cfg.batch_size, "grad_steps": cfg.grad_steps, "outer_steps": cfg.outer_steps,
          "num_skills": cfg.num_skills, "disdain_members": cfg.disdain_members,
          "matmul_precision": cfg.matmul_precision}
-  res["jax"] = bench_jax(cfg, off, ex, args.sweep, args.outer, not args.no_precompute)
+  # PyTorch first: once JAX's CPU thread pool exists it competes with PyTorch's CPU threads (this
+  # skews the CPU smoke test by ~50×; on a GPU either order gives the same numbers).
   res["torch"] = {"skipped": "--no-torch"} if args.no_torch else bench_torch(cfg, off, ex, args.outer)
+  res["jax"] = bench_jax(cfg, off, ex, args.sweep, args.outer, not args.no_precompute)
   j, tt = res["jax"], res["torch"]
   print(json.dumps(res, indent=2))
   s1, sn = j["sweep1"], j[f"sweep{args.sweep}"]
