@@ -52,8 +52,8 @@
       <geom name="trunk_visual" class="visual" type="box" size="0.2 0.06 0.025" rgba="0.3 0.35 0.45 1"/>
       <geom name="trunk" class="fall" type="box" size="0.2 0.06 0.03"/>
       <site name="imu" pos="0 0 0" size="0.01"/>
-      <camera name="track" mode="trackcom" pos="0.4 -1.3 0.45" xyaxes="0.956 0.294 0 -0.08 0.26 0.962"/>
-      <camera name="side" mode="trackcom" pos="0 -1.2 0.2" xyaxes="1 0 0 0 0.1 1"/>
+      <camera name="track" mode="trackcom" pos="-0.7 -1.0 0.4" xyaxes="0.819 -0.573 0 0.178 0.255 0.950"/>
+      <camera name="side" mode="trackcom" pos="0 -1.0 0.1" xyaxes="1 0 0 0 0.1 0.995"/>
       <body name="FL_shoulder" pos="0.2141 0.0875 0">
         <inertial pos="-0.09407 -0.00439 0" mass="0.14196" diaginertia="2.80e-5 3.83e-4 3.81e-4"/>
         <joint name="FL_HAA" class="haa"/>
