@@ -27,6 +27,10 @@ def atomic_path(path: str | os.PathLike, suffix: str = ".tmp") -> Iterator[Path]
   tmp = Path(tmp)
   try:
     yield tmp
+    # mkstemp makes the file private (0600); give the result the usual umask permissions.
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
     os.replace(tmp, path)
   except BaseException:
     tmp.unlink(missing_ok=True)
