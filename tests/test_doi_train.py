@@ -298,13 +298,13 @@ SHARD_SCRIPT = textwrap.dedent("""
     for k in out[1]:
       err = float(np.max(np.abs(out[1][k] - out[4][k])))
       print(k, err)
-      assert err < 1e-3, (k, err)
+      assert err < 1e-4, (k, err)
     print("OK")
 """)
 
 
 def test_four_devices_match_one_device(data_dir):
-  """Same numbers on a 4-device mesh as on 1 (tolerance 1e-3 absolute on log η, φ, σ: only the
+  """Same numbers on a 4-device mesh as on 1 (tolerance 1e-4 absolute on log η, φ, σ; measured ≤ 6e-7: only the
   order of floating-point reductions differs)."""
   fields = {k: getattr(TINY_CFG, k) for k in ("num_skills", "grad_steps", "classifier_steps",
                                               "expert_value_steps", "expert_policy_steps",
