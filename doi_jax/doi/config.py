@@ -66,6 +66,12 @@ class DOIConfig:
   """M: discriminators in the DISDAIN ensemble (1 = no bonus)."""
   disdain_scale: float = 1.0
   """Scale of the DISDAIN bonus H[mean_i q_i] − mean_i H[q_i] added to log(|Z| q̄(z|s))."""
+  disc_reward_scale: float = 10.0
+  """Multiplier c of the discriminator term of eq. 19: R_z = (1 − σ)·c·log(|Z| q̄)/|Z| + σ·log η_E.
+  c = 1 is eq. 19 to the letter; with it the skills' η contract to one common solution on our
+  Solo12 data (mean pairwise ℓ1 of η_z fell from 0.16 to 0.03 over a `default` run, at chance
+  discriminator accuracy). c = 10 lets the discriminator reward break the symmetry between skills:
+  ℓ1 rose to 1.4 / 1.9 / 2.0 for ε = 1 / 2 / 4 and φ_z settled at ε for ε ∈ {1, 2} (README)."""
   log_ratio_clip: float = 20.0
   """|log η| ≤ this: ratios stay strictly positive and finite."""
   checkpoint_every: int = 10

@@ -282,6 +282,7 @@ class Trainer:
     term, bonus = self.over_dataset(
         lambda i: discriminator.ensemble_reward(self.disc_net.apply(st.disc.params, data.proj[i]),
                                                 self.cfg.disdain_scale), self.num_rows)
+    term = self.cfg.disc_reward_scale * term
     return (1.0 - sig)[:, None] * term + sig[:, None] * log_eta_e[None], bonus
 
   def skill_log_ratios(self, st: DOIState, fixed_sigma, log_eta_e, data) -> jax.Array:
