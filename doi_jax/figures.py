@@ -79,24 +79,29 @@ def eta_distributions(path, eta_by_panel: Mapping[str, np.ndarray], eta_expert: 
   return _save(fig, path)
 
 
+def _series_axes(ax, xs: np.ndarray, series: Mapping[str, Mapping[str, Sequence[float]]], xlabel: str,
+                 ylabel: str, title: str) -> None:
+  """One panel of lines over the sweep axis; error bars where a series has "lo"/"hi"."""
+  for i, (name, s) in enumerate(series.items()):
+    m = np.asarray(s["mean"], np.float64)
+    if "lo" in s and "hi" in s:
+      ax.errorbar(xs, m, yerr=_yerr(m, np.asarray(s["lo"], np.float64), np.asarray(s["hi"], np.float64)),
+                  marker="o", capsize=4, label=name, color=SKILL_COLOURS(i))
+    else:
+      ax.plot(xs, m, marker="o", label=name, color=SKILL_COLOURS(i))
+  ax.set_xlabel(xlabel)
+  ax.set_ylabel(ylabel)
+  ax.set_title(title)
+  ax.set_xticks(xs)
+  ax.grid(alpha=0.3)
+  ax.legend(fontsize=8)
+
+
 def versus_epsilon(path, eps: Sequence[float], series: Mapping[str, Mapping[str, Sequence[float]]], ylabel: str,
                    title: str, xlabel: str = "KL bound ε") -> Path:
   """Fig. 2b / 3a (and S1). `series`: label → {"mean": [E], optional "lo"/"hi": [E] (error band or bars)}."""
   fig, ax = plt.subplots(figsize=(5.2, 3.8), layout="constrained")
-  x = np.asarray(eps, np.float64)
-  for i, (name, s) in enumerate(series.items()):
-    m = np.asarray(s["mean"], np.float64)
-    if "lo" in s and "hi" in s:
-      lo, hi = np.asarray(s["lo"], np.float64), np.asarray(s["hi"], np.float64)
-      ax.errorbar(x, m, yerr=_yerr(m, lo, hi), marker="o", capsize=4, label=name, color=SKILL_COLOURS(i))
-    else:
-      ax.plot(x, m, marker="o", label=name, color=SKILL_COLOURS(i))
-  ax.set_xlabel(xlabel)
-  ax.set_ylabel(ylabel)
-  ax.set_title(title)
-  ax.set_xticks(x)
-  ax.grid(alpha=0.3)
-  ax.legend(fontsize=8)
+  _series_axes(ax, np.asarray(eps, np.float64), series, xlabel, ylabel, title)
   return _save(fig, path)
 
 
@@ -106,19 +111,7 @@ def panels(path, x: Sequence[float], specs: Sequence[tuple[str, str, Mapping[str
   fig, axes = plt.subplots(1, len(specs), figsize=(5.2 * len(specs), 3.8), squeeze=False, layout="constrained")
   xs = np.asarray(x, np.float64)
   for ax, (ylabel, ptitle, series) in zip(axes[0], specs):
-    for i, (name, s) in enumerate(series.items()):
-      m = np.asarray(s["mean"], np.float64)
-      if "lo" in s and "hi" in s:
-        ax.errorbar(xs, m, yerr=_yerr(m, s["lo"], s["hi"]), marker="o", capsize=4,
-                    label=name, color=SKILL_COLOURS(i))
-      else:
-        ax.plot(xs, m, marker="o", label=name, color=SKILL_COLOURS(i))
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.set_title(ptitle)
-    ax.set_xticks(xs)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    _series_axes(ax, xs, series, xlabel, ylabel, ptitle)
   fig.suptitle(title)
   return _save(fig, path)
 
