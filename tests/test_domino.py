@@ -95,7 +95,7 @@ def test_training_logs_every_skill_and_saves_all_checkpoints(short_training):
   cfg, tr, out = short_training
   recs = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
   assert recs[-1]["iteration"] == cfg.num_iterations
-  for key in ("reward_ext", "tracking_error", "sigma_lambda", "sf_nearest_distance"):
+  for key in ("reward_ext", "tracking_error", "base_height", "sigma_lambda", "sf_nearest_distance"):
     assert len(recs[-1][key]) == cfg.num_skills and all(np.isfinite(recs[-1][key]))
   assert recs[-1]["steps_per_s"] > 0
   assert (out / "done.json").exists() and any((out / "tb").iterdir())

@@ -87,7 +87,8 @@ def step_autoreset(env, carry: EnvCarry, action, resets=None):
   ep_return = carry.ep_return + nstate.reward
   transition = dict(reward=nstate.reward, done=done, truncation=nstate.info["truncation"],
                     next_obs=nstate.obs, phi=nstate.info["phi"], projection=nstate.info["projection"],
-                    command=nstate.info["command"], ep_return=ep_return)
+                    command=nstate.info["command"], base_height=nstate.info["base_height"],
+                    ep_return=ep_return)
   carry = EnvCarry(state=state, key=carry.key, ep_return=jnp.where(done > 0, 0.0, ep_return))
   return carry, transition
 
@@ -273,7 +274,8 @@ class Trainer:
     metrics = dict(
         episode_return=jnp.where(ended > 0, ep_ret, jnp.nan), episodes_ended=ended,
         reward_ext=skill_reward, reward_int=diversity.per_skill_mean(r_int, skills, K),
-        tracking_error=track, sigma_lambda=diversity.extrinsic_weight(lagrange), v_bar=lagrange.v_bar,
+        tracking_error=track, base_height=diversity.per_skill_mean(tr["base_height"], skills, K),
+        sigma_lambda=diversity.extrinsic_weight(lagrange), v_bar=lagrange.v_bar,
         sf_nearest_distance=sf_dist, sf_mean_pairwise_distance=jnp.sum(pairwise) / (K * (K - 1)),
         termination_rate=jnp.mean(tr["done"] * (1 - tr["truncation"])),
         learning_rate=opt_state.hyperparams["learning_rate"],
