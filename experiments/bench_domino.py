@@ -19,16 +19,9 @@ import time
 
 import jax
 
-# Brax training still calls jax.device_put_replicated, which JAX 0.11 removed; an equivalent
-# shim must exist before brax.training is imported.
-if not hasattr(jax, "device_put_replicated"):
-  def _device_put_replicated(x, devices):
-    """`x` stacked once per device on a new leading axis, one slice per device (the pmap layout)."""
-    import numpy as np
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
-    sharding = NamedSharding(Mesh(np.asarray(devices), ("d",)), PartitionSpec("d"))
-    return jax.tree.map(lambda a: jax.device_put(np.stack([np.asarray(a)] * len(devices)), sharding), x)
-  jax.device_put_replicated = _device_put_replicated
+from doi_jax import brax_compat  # noqa: E402
+
+brax_compat.install()  # before brax.training is imported
 
 import jax.numpy as jnp  # noqa: E402
 

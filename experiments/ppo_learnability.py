@@ -22,29 +22,9 @@ import jax.numpy as jnp
 import numpy as np
 
 
-def _install_device_put_replicated_shim() -> None:
-  """JAX 0.11 removed `jax.device_put_replicated`, which brax 0.14.2's training still calls.
+from doi_jax import brax_compat  # noqa: E402
 
-  Replicates x onto `devices`: stacks it along a new leading axis (one slice per device) and places the stack with a
-  sharding that gives each device its slice, which is what pmap-ed training steps expect."""
-  if hasattr(jax, "device_put_replicated"):
-    return
-
-  def device_put_replicated(x, devices):
-    devices = list(devices)
-    mesh = jax.sharding.Mesh(np.array(devices), ("devices",))
-    sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("devices"))
-
-    def put(a):
-      a = np.asarray(a)
-      return jax.device_put(np.broadcast_to(a[None], (len(devices),) + a.shape), sharding)
-
-    return jax.tree.map(put, x)
-
-  jax.device_put_replicated = device_put_replicated
-
-
-_install_device_put_replicated_shim()  # before brax.training is imported
+brax_compat.install()  # before brax.training is imported
 
 from brax.training.agents.ppo import networks as ppo_networks  # noqa: E402
 from brax.training.agents.ppo import train as ppo  # noqa: E402
