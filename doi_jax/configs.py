@@ -3,7 +3,8 @@
 Hyper-parameters are typed (frozen) dataclasses with a docstring per field. A named config
 (`default` for a 2-core CPU, `paper` for the paper's scale on a GPU) is just an instance.
 Any field can be overridden on the command line: `--field value`, nested as
-`--section.field value` (parsed by tyro, which also writes `--help` from the docstrings).
+`--section.field value`; a boolean field is a flag pair `--field` / `--no-field` (parsed by tyro,
+which also writes `--help` from the docstrings).
 """
 
 from __future__ import annotations
@@ -28,9 +29,7 @@ def pick(named: Mapping[str, T], name: str, what: str = "config") -> T:
 
 def override(default: T, args: Sequence[str], prog: str, description: str | None = None) -> T:
   """Parses `args` as overrides of the dataclass instance `default` (tyro)."""
-  return tyro.cli(
-      type(default), default=default, args=list(args), prog=prog, description=description,
-      config=(tyro.conf.FlagConversionOff,))
+  return tyro.cli(type(default), default=default, args=list(args), prog=prog, description=description)
 
 
 def to_dict(cfg: Any) -> dict:

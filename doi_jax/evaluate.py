@@ -88,21 +88,8 @@ class EvalConfig:
   """PRNG seed of the rollouts (resets, domain randomisation, noise)."""
 
 
-BOOL_FLAGS = ("--no-video", "--no_video", "--no-obstacle", "--no_obstacle")
-
-
-def _flags_to_values(argv: list[str]) -> list[str]:
-  """Lets boolean options be given as bare flags (`--no-video`) as well as `--no-video True`."""
-  out = []
-  for i, a in enumerate(argv):
-    out.append(a)
-    if a in BOOL_FLAGS and (i + 1 == len(argv) or argv[i + 1] not in ("True", "False", "true", "false")):
-      out.append("True")
-  return out
-
-
 def parse(argv: list[str]) -> EvalConfig:
-  cfg = configs.override(EvalConfig(), _flags_to_values(list(argv)), prog="doi eval",
+  cfg = configs.override(EvalConfig(), list(argv), prog="doi eval",
                          description="Evaluate a trained DOI run: offline ratio metrics, MJX Monte Carlo, obstacle "
                                      "test, figures, videos, report.md.")
   if not cfg.run:
