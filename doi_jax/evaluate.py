@@ -329,7 +329,10 @@ def offline_metrics(ratios: dict[str, np.ndarray], offline=None) -> dict:
         if len(labels) > 64:  # not a categorical label
           continue
         share = np.stack([eta[:, :, lab == b].sum(axis=2) for b in labels], axis=-1) / eta.shape[2]
-        shares.append({"by": f"infos/{key}", "labels": labels.tolist(), "share": share.tolist()})
+        expert = np.array([ratios["eta_expert"][lab == b].sum() for b in labels]) / eta.shape[2]
+        rows = np.array([np.mean(lab == b) for b in labels])
+        shares.append({"by": f"infos/{key}", "labels": labels.tolist(), "share": share.tolist(),
+                       "expert_share": expert.tolist(), "row_share": rows.tolist()})
     out["behaviour_share"] = shares or None
   return out
 
@@ -844,6 +847,9 @@ def report_sections(s: dict, agg: dict, figs: dict[str, str]) -> list[str]:
           "of D_O the skill imitates):", "",
           "| entry | skill | " + " | ".join(f"data {key} {b}" for b in bs["labels"]) + " |",
           "|---|---|" + "---|" * len(bs["labels"])]
+    if "expert_share" in bs:
+      L.append("| share of rows | — | " + " | ".join(f"{v:.4f}" for v in bs["row_share"]) + " |")
+      L.append("| η_E (SMODICE) | — | " + " | ".join(f"{v:.2f}" for v in bs["expert_share"]) + " |")
     for e, lab in enumerate(labels):
       for z in range(z_count):
         L.append(f"| {lab} | {z} | " + " | ".join(f"{v:.2f}" for v in bs["share"][e][z]) + " |")

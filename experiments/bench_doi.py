@@ -125,6 +125,8 @@ def main(argv=None) -> int:
   ap.add_argument("--config", default="paper")
   ap.add_argument("--sweep", type=int, default=4, help="ε entries of the vmapped sweep")
   ap.add_argument("--outer", type=int, default=3, help="timed outer steps")
+  ap.add_argument("--ratio-rows", type=int, default=None,
+                  help="override the config's ratio_rows (statistics rows per outer step)")
   ap.add_argument("--no-precompute", action="store_true")
   ap.add_argument("--no-torch", action="store_true")
   ap.add_argument("--tiny", action="store_true", help="CPU smoke test: tiny data, nets and steps")
@@ -137,14 +139,19 @@ def main(argv=None) -> int:
     cfg = dataclasses.replace(cfg, grad_steps=5, batch_size=64, value_hidden=(32, 32), policy_hidden=(32, 32),
                               disc_hidden=(32, 32), classifier_hidden=(32, 32), classifier_steps=20,
                               expert_value_steps=20, expert_policy_steps=20)
+  if args.ratio_rows is not None:
+    cfg = dataclasses.replace(cfg, ratio_rows=args.ratio_rows)
   off, ex = synthetic(args.rows, args.obs_dim, args.act_dim, args.episode, args.expert_rows)
   res = {"rows": args.rows, "obs_dim": args.obs_dim, "act_dim": args.act_dim, "config": args.config,
          "batch_size": cfg.batch_size, "grad_steps": cfg.grad_steps, "outer_steps": cfg.outer_steps,
          "num_skills": cfg.num_skills, "disdain_members": cfg.disdain_members,
-         "matmul_precision": cfg.matmul_precision}
+         "matmul_precision": cfg.matmul_precision, "ratio_rows": cfg.ratio_rows}
   # PyTorch first: once JAX's CPU thread pool exists it competes with PyTorch's CPU threads (this
   # skews the CPU smoke test by ~50×; on a GPU either order gives the same numbers).
-  res["torch"] = {"skipped": "--no-torch"} if args.no_torch else bench_torch(cfg, off, ex, args.outer)
+  try:
+    res["torch"] = {"skipped": "--no-torch"} if args.no_torch else bench_torch(cfg, off, ex, args.outer)
+  except Exception as e:  # the baseline must not take the JAX measurement down with it
+    res["torch"] = {"skipped": f"PyTorch baseline failed: {type(e).__name__}: {e}"}
   res["jax"] = bench_jax(cfg, off, ex, args.sweep, args.outer, not args.no_precompute)
   j, tt = res["jax"], res["torch"]
   print(json.dumps(res, indent=2))

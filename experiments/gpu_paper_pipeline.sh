@@ -1,16 +1,22 @@
 #!/usr/bin/env bash
 # The paper-scale pipeline on one GPU, in as many device calls as it takes:
 #   bash experiments/gpu_paper_pipeline.sh [SECONDS]        (default 540: fits one 10-minute call)
-# Each stage resumes where the previous call stopped (data/paper and runs/paper are ignored by
-# git, so they stay on a warm machine between calls): doi collect --config paper, then
-# doi train --config paper (ε ∈ {0, 1, 2, 4}), then doi eval. When the time is up the stage in
-# progress is stopped (its checkpoints keep the work) and what exists so far is packed into
-# $OUT/paper_results.tar.gz (metrics, eval.json, report.md, figures; datasets and videos stay).
+# Each stage resumes where the previous call stopped (data/ and runs/ are ignored by git, so they
+# stay on a warm machine between calls): doi collect, then doi train (ε ∈ {0, 1, 2, 4}), then
+# doi eval. When the time is up the stage in progress is stopped (its checkpoints keep the work)
+# and what exists so far is packed into $OUT/paper_results.tar.gz (metrics, eval.json,
+# report.md, figures, a few videos; the datasets stay).
+# Environment (optional): CONFIG (paper), DATA (data/$CONFIG), RUN (runs/$CONFIG), and extra
+# options COLLECT_ARGS, TRAIN_ARGS, EVAL_ARGS (word-split), e.g.
+#   COLLECT_ARGS="--domino.num-iterations 1200 --domino.checkpoint-iters 0 30 60 300 900 1200"
+# NO_GPU_SETUP=1 skips experiments/gpu_setup.sh (a CPU dry run).
 set -uo pipefail
 budget=${1:-540}
 start=$(date +%s)
 left() { echo $(( budget - ($(date +%s) - start) )); }
-source experiments/gpu_setup.sh || exit 1
+[ "${NO_GPU_SETUP:-0}" = 1 ] || { source experiments/gpu_setup.sh || exit 1; }
+CONFIG=${CONFIG:-paper}; DATA=${DATA:-data/$CONFIG}; RUN=${RUN:-runs/$CONFIG}
+PY=${PY:-python3}
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 log="$OUT/paper_pipeline.log"
 stage() {  # stage NAME DONE-FILE COMMAND...
@@ -18,17 +24,27 @@ stage() {  # stage NAME DONE-FILE COMMAND...
   [ -e "$done_file" ] && { echo "[$name] already complete" | tee -a "$log"; return 0; }
   local t; t=$(left)
   (( t > 30 )) || { echo "[$name] no time left in this call" | tee -a "$log"; return 1; }
-  echo "[$name] running for at most ${t}s: $*" | tee -a "$log"
+  echo "[$name] $(date +%T) running for at most ${t}s: $*" | tee -a "$log"
+  local t0; t0=$(date +%s)
   timeout "$t" "$@" 2>&1 | tr '\r' '\n' | grep -v warp | tail -20 | tee -a "$log"
+  echo "[$name] $(date +%T) stopped after $(( $(date +%s) - t0 ))s" | tee -a "$log"
   [ -e "$done_file" ]
 }
-stage collect data/paper/expert.hdf5 python3 -m doi_jax.cli collect --config paper --out data/paper --no-progress \
-  && stage train runs/paper/ratios.npz python3 -m doi_jax.cli train --data data/paper --config paper \
-       --out runs/paper --epsilon 0 1 2 4 \
-  && stage eval runs/paper/report.md python3 -m doi_jax.cli eval --run runs/paper --data data/paper \
-       --episodes 64 --obstacle-episodes 64 --video-format gif
+# shellcheck disable=SC2086
+stage collect "$DATA/expert.hdf5" $PY -m doi_jax.cli collect --config "$CONFIG" --out "$DATA" --no-progress \
+    ${COLLECT_ARGS:-} \
+  && stage train "$RUN/ratios.npz" $PY -m doi_jax.cli train --data "$DATA" --config "$CONFIG" \
+       --out "$RUN" --epsilon 0 1 2 4 ${TRAIN_ARGS:-} \
+  && stage eval "$RUN/report.md" $PY -m doi_jax.cli eval --run "$RUN" --data "$DATA" \
+       --episodes 64 --obstacle-episodes 64 --video-format gif ${EVAL_ARGS:-}
 files=()
-for f in data/paper/training/metrics.jsonl runs/paper/metrics.jsonl runs/paper/precompute.json \
-         runs/paper/eval.json runs/paper/report.md runs/paper/figures; do [ -e "$f" ] && files+=("$f"); done
+for f in "$DATA/training/metrics.jsonl" "$DATA/collect.json" "$RUN/config.json" "$RUN/metrics.jsonl" \
+         "$RUN/precompute.json" "$RUN/eval.json" "$RUN/report.md" "$RUN/figures"; do
+  [ -e "$f" ] && files+=("$f")
+done
 [ ${#files[@]} -gt 0 ] && tar czf "$OUT/paper_results.tar.gz" "${files[@]}"
 echo "packed: ${files[*]:-nothing}" | tee -a "$log"
+# One strip of all skills comes back beside the tarball when it is small enough to be fetched.
+for v in "$RUN"/videos/*_all_skills.gif; do
+  [ -e "$v" ] && [ "$(stat -c %s "$v")" -lt 12000000 ] && { cp "$v" "$OUT/"; echo "copied $v" | tee -a "$log"; break; }
+done

@@ -1,7 +1,8 @@
 """A plain PyTorch implementation of one DOI outer step (the baseline of bench_doi.py).
 
 Same networks, batch and phase structure as doi_jax/doi (Phase 1: K steps of the KL dual for
-all skills, whole-dataset ratios; Phase 2: K steps of discriminator ensemble + skill policy;
+all skills, rewards computed on each batch's rows; η's normaliser and φ_z on `ratio_rows`
+statistics rows; Phase 2: K steps of discriminator ensemble + skill policy;
 Phase 3: φ_z and K Adam steps on μ). Skill families (value nets, DISDAIN members) are batched
 ensembles (one bmm per layer), the efficient way to write them in PyTorch; everything stays on
 the device. Written for timing: it is not part of the package and not tested for learning.
@@ -9,6 +10,7 @@ the device. Written for timing: it is not part of the package and not tested for
 
 from __future__ import annotations
 
+import copy
 import math
 
 import torch
@@ -91,47 +93,56 @@ class TorchDOI:
     return self.disc(x.unsqueeze(0).expand(self.m, -1, -1))
 
   @torch.no_grad()
-  def reward_table(self):
-    sig = torch.sigmoid(self.mu)
-    terms = []
-    for s in range(0, self.n, self.chunk):
-      logq = F.log_softmax(self.disc_logits(self.proj[s:s + self.chunk]), -1)
-      log_qbar = torch.logsumexp(logq, 0) - math.log(self.m)
-      h_bar = -(log_qbar.exp() * log_qbar).sum(-1)
-      h_mem = -(logq.exp() * logq).sum(-1).mean(0)
-      bonus = (h_bar - h_mem).clamp_min(0)
-      terms.append(((math.log(self.z) + log_qbar.clamp_min(-30.0) + self.cfg.disdain_scale * bonus[:, None]).T
-                    / self.z))
-    term = torch.cat(terms, 1)
-    return (1 - sig)[:, None] * term + sig[:, None] * self.log_eta_e[None]
+  def reward_rows(self, disc, sig, i):
+    """R_z [Z, B] of rows i from the discriminator `disc` as it was before Phase 2."""
+    logq = F.log_softmax(disc(self.proj[i].unsqueeze(0).expand(self.m, -1, -1)), -1)
+    log_qbar = torch.logsumexp(logq, 0) - math.log(self.m)
+    h_bar = -(log_qbar.exp() * log_qbar).sum(-1)
+    h_mem = -(logq.exp() * logq).sum(-1).mean(0)
+    bonus = (h_bar - h_mem).clamp_min(0)
+    term = (math.log(self.z) + log_qbar.clamp_min(-30.0) + self.cfg.disdain_scale * bonus[:, None]).T / self.z
+    return (1 - sig)[:, None] * self.cfg.disc_reward_scale * term + sig[:, None] * self.log_eta_e[i][None]
 
   @torch.no_grad()
-  def log_ratios(self, table):
-    es = []
-    for s in range(0, self.n, self.chunk):
-      sl = slice(s, s + self.chunk)
-      es.append(table[:, sl] + self.cfg.gamma * self.not_terminal[sl] * self.v(self.next_obs[sl]) - self.v(self.obs[sl]))
-    e = torch.cat(es, 1)
-    return (e - log_mean_exp(e)[:, None]).clamp(-self.cfg.log_ratio_clip, self.cfg.log_ratio_clip)
+  def residual_rows(self, disc, sig, i):
+    """e [Z, B] of rows i."""
+    r, b = self.reward_rows(disc, sig, i), i.shape[0]
+    both = self.v(torch.cat([self.obs[i], self.next_obs[i]], 0))
+    return r + self.cfg.gamma * self.not_terminal[i] * both[:, b:] - both[:, :b]
 
-  def phase1(self, table):
+  def phase1(self, disc, sig):
     cfg, b = self.cfg, self.cfg.batch_size
     for _ in range(cfg.grad_steps):
       i = torch.randint(0, self.n, (b,), device=self.dev)
       i0 = self.init_idx[torch.randint(0, self.init_idx.shape[0], (b,), device=self.dev)]
+      r = self.reward_rows(disc, sig, i)
       both = self.v(torch.cat([self.obs[i], self.next_obs[i]], 0))
       v, v_next = both[:, :b], both[:, b:]
-      e = table[:, i] + cfg.gamma * self.not_terminal[i] * v_next - v
+      e = r + cfg.gamma * self.not_terminal[i] * v_next - v
       loss = ((1 - cfg.gamma) * self.v(self.obs[i0]).mean(-1) + log_mean_exp(e)).sum()
       self.opt_v.zero_grad(set_to_none=True)
       loss.backward()
       self.opt_v.step()
 
-  def phase2(self, log_eta):
+  @torch.no_grad()
+  def statistics(self, disc, sig):
+    """log η [Z, S] on the statistics rows (all rows up to ratio_rows, else drawn) and log E[exp e]."""
+    s = self.cfg.ratio_rows
+    rows = (torch.arange(self.n, device=self.dev) if self.n <= s
+            else torch.randint(0, self.n, (s,), device=self.dev))
+    e = torch.cat([self.residual_rows(disc, sig, rows[k:k + self.chunk])
+                   for k in range(0, rows.shape[0], self.chunk)], 1)
+    log_norm = log_mean_exp(e)
+    return rows, self.clip(e - log_norm[:, None]), log_norm
+
+  def clip(self, x):
+    return x.clamp(-self.cfg.log_ratio_clip, self.cfg.log_ratio_clip)
+
+  def phase2(self, disc, sig, log_norm):
     cfg, b, z = self.cfg, self.cfg.batch_size, self.z
     for _ in range(cfg.grad_steps):
       i = torch.randint(0, self.n, (b,), device=self.dev)
-      w = log_eta[:, i].exp()
+      w = self.clip(self.residual_rows(disc, sig, i) - log_norm[:, None]).exp()
       logq = F.log_softmax(self.disc_logits(self.proj[i]), -1)
       loss_d = -torch.einsum("zb,mbz->m", w, logq).mean() / (b * z)
       self.opt_d.zero_grad(set_to_none=True)
@@ -146,9 +157,9 @@ class TorchDOI:
       loss_p.backward()
       self.opt_p.step()
 
-  def phase3(self, log_eta):
+  def phase3(self, rows, log_eta):
     with torch.no_grad():
-      phi = (log_eta.exp() * (log_eta - self.log_eta_e[None])).mean(-1)
+      phi = (log_eta.exp() * (log_eta - self.log_eta_e[rows][None])).mean(-1)
     for _ in range(self.cfg.grad_steps):
       loss = (torch.sigmoid(self.mu) * (self.eps - phi)).sum()
       self.opt_mu.zero_grad(set_to_none=True)
@@ -159,8 +170,9 @@ class TorchDOI:
     return phi
 
   def outer_step(self):
-    table = self.reward_table()
-    self.phase1(table)
-    log_eta = self.log_ratios(table)
-    self.phase2(log_eta)
-    return self.phase3(log_eta)
+    disc = copy.deepcopy(self.disc)  # R_z uses the discriminator of the step's start (Phase 1, η)
+    sig = torch.sigmoid(self.mu).detach()
+    self.phase1(disc, sig)
+    rows, log_eta, log_norm = self.statistics(disc, sig)
+    self.phase2(disc, sig, log_norm)
+    return self.phase3(rows, log_eta)

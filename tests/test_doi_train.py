@@ -270,6 +270,46 @@ def test_epsilon_vmapped_run_equals_separate_runs(tiny_trainer):
                                 rtol=1e-5, atol=1e-5)
 
 
+# ------------------------------------------------------------------ a large D_O: per-batch rows
+def _outer_once(pair, cfg, tabulate=None):
+  from doi_jax.doi.trainer import Normalizer, Trainer, make_mesh, put_data, stack
+  off, ex = pair
+  mesh = make_mesh(1)
+  data = put_data(off, ex, off.projection, Normalizer.fit(off.observations), mesh)
+  tr = Trainer(cfg, off.obs_dim, off.act_dim, len(off.projection), off.num_rows, mesh)
+  if tabulate is not None:
+    tr.tabulate = tabulate
+  log_eta_e = jax.random.normal(jax.random.PRNGKey(7), (off.num_rows,)) * 0.5
+  eps, fs = jnp.array([0.0, 1.0]), jnp.full(2, jnp.nan)
+  st = stack(tr.init_doi(jax.random.PRNGKey(1)), 2)
+  st, m = jax.jit(lambda s: tr.run_chunk(s, eps, fs, log_eta_e, data, jnp.int32(0), jax.random.PRNGKey(5), 2))(st)
+  return tr, m, jax.jit(tr.final_log_ratios)(st, eps, fs, log_eta_e, data)
+
+
+def test_per_batch_rewards_and_ratios_equal_the_tables(pair):
+  """Rewards and η computed on each batch's rows (the large-D_O path) give the numbers of the
+  whole-dataset tables (the small-D_O path) when the statistics rows are all of D_O."""
+  tr_t, m_t, le_t = _outer_once(pair, TINY_CFG)
+  tr_b, m_b, le_b = _outer_once(pair, TINY_CFG, tabulate=False)
+  assert tr_t.tabulate and not tr_b.tabulate
+  chex.assert_trees_all_close(m_t, m_b, rtol=1e-5, atol=1e-5)
+  chex.assert_trees_all_close(le_t, le_b, rtol=1e-5, atol=1e-5)
+
+
+def test_statistics_on_a_subsample_of_rows(pair):
+  """ratio_rows < |D_O|: η's normaliser and φ_z come from rows drawn each outer step. Phase 1
+  is unchanged (same batches) and φ_z stays near the whole-dataset value (a third of the rows)."""
+  n = pair[0].num_rows
+  _, m_all, _ = _outer_once(pair, TINY_CFG)
+  tr_s, m_sub, le_sub = _outer_once(pair, dataclasses.replace(TINY_CFG, ratio_rows=n // 3))
+  assert not tr_s.tabulate
+  np.testing.assert_allclose(m_sub["phase1/loss"][:, 0], m_all["phase1/loss"][:, 0], rtol=1e-5)
+  phi_all, phi_sub = np.asarray(m_all["phi_kl"][:, 0]), np.asarray(m_sub["phi_kl"][:, 0])
+  assert np.all(phi_sub != phi_all), "the subsample is not used"
+  np.testing.assert_allclose(phi_sub, phi_all, rtol=0.25, atol=0.02)
+  chex.assert_tree_all_finite((m_sub, le_sub))
+
+
 # ------------------------------------------------------------------ sharding
 SHARD_SCRIPT = textwrap.dedent("""
     import dataclasses, json, sys

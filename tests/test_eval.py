@@ -152,6 +152,9 @@ def test_eval_without_simulator_writes_offline_metrics_and_figures(synthetic_run
   assert ev["env"] == "point_mass_synthetic"
   assert len(ev["offline"]["l1_pairwise"]) == 2 and all(v >= 0 for v in ev["offline"]["l1_pairwise"])
   assert [b["by"] for b in ev["offline"]["behaviour_share"]] == ["infos/skill", "infos/is_expert"]
+  is_exp = ev["offline"]["behaviour_share"][1]
+  np.testing.assert_allclose(sum(is_exp["expert_share"]), 1.0, rtol=1e-4)  # η_E has mean 1 over D_O
+  np.testing.assert_allclose(is_exp["row_share"], [0.9, 0.1])  # 1 of the 10 episodes is the expert's
   assert ev["seeds"]["aggregate"]["l1_pairwise"]["n"] == 2
   for key in ("fig2a", "fig2b", "fig4a", "fig4b"):
     assert (synthetic_run / "figures" / ev["figures"][key]).stat().st_size > 1000

@@ -79,7 +79,12 @@ class DOIConfig:
   keep_checkpoints: int = 2
   """How many recent checkpoints to keep."""
   eval_chunk: int = 65536
-  """Rows per chunk of the whole-dataset passes (ratios over D_O, φ_z, rewards)."""
+  """Rows per chunk of the passes over many rows (statistics rows, the final ratios over D_O)."""
+  ratio_rows: int = 65536
+  """Rows of D_O that estimate, each outer step, η_z's normaliser E_{D_O}[exp(e_z)], φ_z and the
+  logged diversity: the whole dataset when it has at most this many rows (exact), else this many
+  drawn uniformly (with replacement) anew each outer step. Rewards and η of a batch are then
+  computed on the batch's rows, so the cost of an outer step does not grow with |D_O|."""
   matmul_precision: Literal["highest", "high", "default"] = "highest"
   """jax_default_matmul_precision (`highest` avoids TF32 on GPUs, which hurts RL stability)."""
 
@@ -106,7 +111,7 @@ class DOIConfig:
       if not 0.0 <= s <= 1.0:
         raise UserError(f"--fixed-sigma {s}: σ(μ) must lie in [0, 1]")
     for name in ("batch_size", "outer_steps", "grad_steps", "checkpoint_every", "disdain_members",
-                 "eval_chunk", "keep_checkpoints"):
+                 "eval_chunk", "ratio_rows", "keep_checkpoints"):
       if getattr(self, name) < 1:
         raise UserError(f"--{name.replace('_', '-')} {getattr(self, name)}: must be >= 1")
     for name in ("classifier_steps", "expert_value_steps", "expert_policy_steps"):

@@ -35,9 +35,14 @@ def residuals(reward: jax.Array, v: jax.Array, v_next: jax.Array, not_terminal: 
   return reward + gamma * not_terminal * v_next - v
 
 
-def log_ratios(e: jax.Array, clip: float, mask: jax.Array | None = None) -> jax.Array:
-  """log η = e − logmeanexp(e) over the last axis, clipped to ±clip (η > 0 and finite)."""
-  return jnp.clip(e - log_mean_exp(e, mask)[..., None], -clip, clip)
+def log_ratios(e: jax.Array, clip: float, mask: jax.Array | None = None,
+               log_norm: jax.Array | None = None) -> jax.Array:
+  """log η = e − logmeanexp(e) over the last axis, clipped to ±clip (η > 0 and finite).
+
+  `log_norm` [...]: a given log E_{D_O}[exp(e)] (estimated on other rows) instead of e's own."""
+  if log_norm is None:
+    log_norm = log_mean_exp(e, mask)
+  return jnp.clip(e - log_norm[..., None], -clip, clip)
 
 
 def dual_loss(params, apply: Callable, batch: dict, gamma: float):

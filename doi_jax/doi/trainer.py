@@ -128,6 +128,9 @@ class Trainer:
     self.disc_net = DiscriminatorEnsemble(cfg.disdain_members, z, cfg.disc_hidden)
     self.tx = {k: optax.adam(getattr(cfg, f"{k}_lr"))
                for k in ("value", "policy", "disc", "classifier", "mu")}
+    # Per-row quantities (rewards, η) as tables over D_O when one outer step's statistics pass
+    # covers the dataset anyway; else computed on each batch's rows (a large D_O).
+    self.tabulate = num_rows <= cfg.ratio_rows
     self.chunk = max(self.ndev, min(_round_up(cfg.eval_chunk, self.ndev),
                                     _round_up(num_rows, self.ndev)))
     self.steps = dict(
@@ -161,13 +164,32 @@ class Trainer:
   def sample(self, key: jax.Array, n: int | jax.Array, size: int) -> jax.Array:
     return self.shard_rows(jax.random.randint(key, (size,), 0, n))
 
+  def over_rows(self, fn, idx: jax.Array):
+    """fn(idx [C]) -> pytree of [..., C] arrays, mapped over the rows `idx` [n] in chunks -> [..., n]."""
+    n, c = idx.shape[0], self.chunk
+    nc = math.ceil(n / c)
+    padded = jnp.concatenate([idx, jnp.broadcast_to(idx[-1:], (nc * c - n,))]).reshape(nc, c)
+    out = jax.lax.map(lambda i: fn(self.shard_rows(i)), padded)
+    return jax.tree.map(lambda x: jnp.moveaxis(x, 0, -2).reshape(x.shape[1:-1] + (nc * c,))[..., :n], out)
+
   def over_dataset(self, fn, n: int):
     """fn(idx [C]) -> pytree of [..., C] arrays, mapped over all n rows in chunks -> [..., n]."""
-    c = self.chunk
-    nc = math.ceil(n / c)
-    idx = jnp.minimum(jnp.arange(nc * c, dtype=jnp.int32), n - 1).reshape(nc, c)
-    out = jax.lax.map(lambda i: fn(self.shard_rows(i)), idx)
-    return jax.tree.map(lambda x: jnp.moveaxis(x, 0, -2).reshape(x.shape[1:-1] + (nc * c,))[..., :n], out)
+    return self.over_rows(fn, jnp.arange(n, dtype=jnp.int32))
+
+  def stats_rows(self, key: jax.Array) -> jax.Array:
+    """The rows [S] that estimate η's normaliser, φ_z and the logged diversity in one outer step:
+    all rows when the dataset has at most `ratio_rows`, else `ratio_rows` drawn uniformly."""
+    if self.num_rows <= self.cfg.ratio_rows:
+      return jnp.arange(self.num_rows, dtype=jnp.int32)
+    return jax.random.randint(key, (self.cfg.ratio_rows,), 0, self.num_rows)
+
+  def per_row(self, fn):
+    """fn(idx) -> [..., B] as a row function: a table over D_O gathered per batch (`tabulate`,
+    cheaper when the steps of a phase touch more rows than the dataset has) or fn itself."""
+    if not self.tabulate:
+      return fn
+    table = self.over_dataset(fn, self.num_rows)
+    return lambda i: jax.tree.map(lambda x: x[..., i], table)
 
   def scan_steps(self, step, learner, make_batch, key, num_steps: int):
     """K gradient steps of `step(learner, batch, key)`, each on a fresh batch; metrics averaged."""
@@ -186,13 +208,14 @@ class Trainer:
     return dict(obs=data.obs[idx], next_obs=data.next_obs[idx], not_terminal=data.not_terminal[idx],
                 init_obs=data.obs[i0], reward=reward_rows(idx))
 
-  def residuals_all(self, value_params, value_apply, reward_table: jax.Array, data: Data):
-    """e [Z, N] over the whole dataset."""
+  def residual_rows(self, value_params, value_apply, reward_rows, data: Data):
+    """i -> (e [Z, B], extra) for rows i, where reward_rows(i) -> (R [Z, B], extra)."""
     def fn(i):
+      r, extra = reward_rows(i)
       v = value_apply(value_params, jnp.concatenate([data.obs[i], data.next_obs[i]], axis=0))
       c = i.shape[0]
-      return dice.residuals(reward_table[:, i], v[:, :c], v[:, c:], data.not_terminal[i], self.cfg.gamma)
-    return self.over_dataset(fn, self.num_rows)
+      return dice.residuals(r, v[:, :c], v[:, c:], data.not_terminal[i], self.cfg.gamma), extra
+    return fn
 
   # ---------------------------------------------------------------- pre-compute
   def init_expert(self, key: jax.Array) -> ExpertState:
@@ -210,8 +233,10 @@ class Trainer:
 
   def expert_log_ratios(self, es: ExpertState, data: Data) -> jax.Array:
     """log η_E [N], normalised over D_O."""
-    r = self.expert_reward(es, data)[None]
-    e = self.residuals_all(es.value.params, self.expert_value_net.apply, r, data)
+    r = self.expert_reward(es, data)
+    rows = self.residual_rows(es.value.params, self.expert_value_net.apply,
+                              lambda i: (r[i][None], ()), data)
+    e, _ = self.over_dataset(rows, self.num_rows)
     return dice.log_ratios(e, self.cfg.log_ratio_clip)[0]
 
   def precompute(self, key: jax.Array, data: Data):
@@ -273,22 +298,31 @@ class Trainer:
                             self.tx["policy"]),
         mu=init_learner(mu, self.tx["mu"]))
 
-  def skill_reward_table(self, st: DOIState, fixed_sigma: jax.Array, log_eta_e: jax.Array,
-                         data: Data):
-    """R_z(s, a) of eq. 19 for every row: (1 − σ(μ_z)) · disc term + σ(μ_z) · log η_E -> [Z, N]."""
-    sig = lagrange.sigma(st.mu.params, fixed_sigma)
+  def skill_reward_rows(self, st: DOIState, fixed_sigma: jax.Array, log_eta_e: jax.Array,
+                        data: Data):
+    """i -> (R_z(s, a) [Z, B] of eq. 19, DISDAIN bonus [B]) for rows i, with the state's
+    discriminator and μ: R_z = (1 − σ(μ_z)) · c · disc term + σ(μ_z) · log η_E."""
+    z = self.cfg.num_skills
     if not self.use_disc:  # SMODICE†: σ ≡ 1, the discriminator term vanishes
-      return jnp.broadcast_to(log_eta_e[None], (self.cfg.num_skills, self.num_rows)), jnp.zeros(self.num_rows)
-    term, bonus = self.over_dataset(
-        lambda i: discriminator.ensemble_reward(self.disc_net.apply(st.disc.params, data.proj[i]),
-                                                self.cfg.disdain_scale), self.num_rows)
-    term = self.cfg.disc_reward_scale * term
-    return (1.0 - sig)[:, None] * term + sig[:, None] * log_eta_e[None], bonus
+      return lambda i: (jnp.broadcast_to(log_eta_e[i][None], (z, i.shape[0])), jnp.zeros(i.shape[0]))
+    sig = lagrange.sigma(st.mu.params, fixed_sigma)
+
+    def disc_rows(i):
+      return discriminator.ensemble_reward(self.disc_net.apply(st.disc.params, data.proj[i]),
+                                           self.cfg.disdain_scale)
+    disc_rows = self.per_row(disc_rows)
+
+    def fn(i):
+      term, bonus = disc_rows(i)
+      term = self.cfg.disc_reward_scale * term
+      return (1.0 - sig)[:, None] * term + sig[:, None] * log_eta_e[i][None], bonus
+    return fn
 
   def skill_log_ratios(self, st: DOIState, fixed_sigma, log_eta_e, data) -> jax.Array:
-    """log η_z [Z, N] of a state (normalised over D_O)."""
-    table, _ = self.skill_reward_table(st, fixed_sigma, log_eta_e, data)
-    e = self.residuals_all(st.value.params, self.value_net.apply, table, data)
+    """log η_z [Z, N] of a state over the whole dataset (normalised over D_O)."""
+    rows = self.residual_rows(st.value.params, self.value_net.apply,
+                              self.skill_reward_rows(st, fixed_sigma, log_eta_e, data), data)
+    e, _ = self.over_dataset(rows, self.num_rows)
     return dice.log_ratios(e, self.cfg.log_ratio_clip)
 
   def outer_step(self, st: DOIState, t: jax.Array, epsilon: jax.Array, fixed_sigma: jax.Array,
@@ -297,20 +331,28 @@ class Trainer:
     cfg = self.cfg
     k1, k2, k3 = jax.random.split(jax.random.fold_in(run_key, t), 3)
     z = cfg.num_skills
-    # Phase 1 (q, μ fixed): V_z on R_z, then η_z over the whole dataset.
-    table, bonus = self.skill_reward_table(st, fixed_sigma, log_eta_e, data)
+    # Phase 1 (q, μ fixed): V_z on R_z, then η_z = exp(e_z) / E_{D_O}[exp(e_z)], the mean
+    # estimated on the outer step's statistics rows (all of D_O up to `ratio_rows` rows).
+    rewards = self.skill_reward_rows(st, fixed_sigma, log_eta_e, data)
     value, m1 = self.scan_steps(self.steps["value"], st.value,
-                                lambda k: self.value_batch(data, k, lambda i: table[:, i]), k1,
+                                lambda k: self.value_batch(data, k, lambda i: rewards(i)[0]), k1,
                                 cfg.grad_steps)
-    e = self.residuals_all(value.params, self.value_net.apply, table, data)
-    log_eta = dice.log_ratios(e, cfg.log_ratio_clip)
-    chex.assert_shape(log_eta, (z, self.num_rows))
+    e_rows = self.residual_rows(value.params, self.value_net.apply, rewards, data)
+    rows = self.stats_rows(jax.random.fold_in(k3, 1))
+    e_s, bonus = self.over_rows(e_rows, rows)
+    log_norm = dice.log_mean_exp(e_s)
+    log_eta = dice.log_ratios(e_s, cfg.log_ratio_clip, log_norm=log_norm)  # [Z, S]
+    chex.assert_shape(log_eta, (z, rows.shape[0]))
+    if self.tabulate:  # the statistics rows are D_O in order: log_eta is the table
+      eta_rows = lambda i: log_eta[:, i]
+    else:
+      eta_rows = lambda i: dice.log_ratios(e_rows(i)[0], cfg.log_ratio_clip, log_norm=log_norm)
 
     # Phase 2 (η, μ fixed): discriminator ensemble and skill policy on η-weighted data.
     def p2_batch(k):
       i = self.sample(k, self.num_rows, cfg.batch_size)
       return {"obs": data.obs[i], "actions": data.actions[i], "proj": data.proj[i],
-              "weights": jnp.exp(log_eta[:, i])}
+              "weights": jnp.exp(eta_rows(i))}
 
     def p2_step(carry, batch, key):
       disc, pol = carry
@@ -322,7 +364,7 @@ class Trainer:
     (disc, pol), m2 = self.scan_steps(p2_step, (st.disc, st.policy), p2_batch, k2, cfg.grad_steps)
 
     # Phase 3 (η fixed): φ_z (eq. 18) and the μ update.
-    phi = lagrange.kl_estimate(log_eta, log_eta_e)
+    phi = lagrange.kl_estimate(log_eta, log_eta_e[rows])
     mu, m3 = self.phase3(st.mu, {"phi": phi, "epsilon": epsilon, "fixed_sigma": fixed_sigma}, k3)
     new = DOIState(value=value, disc=disc, policy=pol, mu=mu)
 
