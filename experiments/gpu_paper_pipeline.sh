@@ -48,3 +48,4 @@ echo "packed: ${files[*]:-nothing}" | tee -a "$log"
 for v in "$RUN"/videos/*_all_skills.gif; do
   [ -e "$v" ] && [ "$(stat -c %s "$v")" -lt 12000000 ] && { cp "$v" "$OUT/"; echo "copied $v" | tee -a "$log"; break; }
 done
+[ -e "$RUN/report.md" ]  # the exit status says whether the pipeline is complete
