@@ -310,6 +310,18 @@ def test_statistics_on_a_subsample_of_rows(pair):
   chex.assert_tree_all_finite((m_sub, le_sub))
 
 
+def test_expert_reward_scale_multiplies_the_classifier_logit(tiny_trainer, pair):
+  from doi_jax.doi.trainer import Trainer
+  tr, data, _ = tiny_trainer
+  off = pair[0]
+  tr4 = Trainer(dataclasses.replace(TINY_CFG, expert_reward_scale=4.0), off.obs_dim, off.act_dim,
+                len(off.projection), off.num_rows, tr.mesh)
+  es = tr.init_expert(jax.random.PRNGKey(3))
+  r1, r4 = tr.expert_reward(es, data), tr4.expert_reward(es, data)
+  assert float(jnp.std(r1)) > 0
+  np.testing.assert_allclose(r4, 4.0 * r1, rtol=1e-6, atol=1e-6)
+
+
 # ------------------------------------------------------------------ sharding
 SHARD_SCRIPT = textwrap.dedent("""
     import dataclasses, json, sys

@@ -60,6 +60,11 @@ class DOIConfig:
   """|μ_z| ≤ mu_clip (σ within 4.5e-5 of 0 or 1), so μ can always come back."""
   gp_weight: float = 10.0
   """λ_gp of the classifier's WGAN-GP gradient penalty (SMODICE: 10)."""
+  expert_reward_scale: float = 1.0
+  """κ in R_E = κ · logit c(Π(s)). 1 is SMODICE (logit ≈ log d_E/d_O at the Bayes optimum). The
+  gradient penalty bounds the logit's range to a few nats, and η_E moves its mass onto a small
+  expert share only for a wide range (experiments/expert_ratio_study.py: on 1/160 expert rows,
+  an oracle R = g·is_expert puts 2 / 8 / 29 / 67 % of η's mass there for g = 2 / 4 / 6 / 8)."""
   gp_warmup: float = 0.1
   """Share of classifier_steps over which λ_gp ramps up from 0 (lets BCE fix the logit's sign first)."""
   disdain_members: int = 8

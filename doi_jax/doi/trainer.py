@@ -227,9 +227,10 @@ class Trainer:
         policy=init_learner(self.policy_net.init(k3, d, jnp.zeros((1, 1))), self.tx["policy"]))
 
   def expert_reward(self, es: ExpertState, data: Data) -> jax.Array:
-    """R_E(s) = classifier logit of Π(s): [N]."""
-    return self.over_dataset(lambda i: self.classifier_net.apply(es.classifier.params, data.proj[i]),
-                             self.num_rows)
+    """R_E(s) = κ · classifier logit of Π(s) (κ = expert_reward_scale, 1 in SMODICE): [N]."""
+    logit = self.over_dataset(lambda i: self.classifier_net.apply(es.classifier.params, data.proj[i]),
+                              self.num_rows)
+    return self.cfg.expert_reward_scale * logit
 
   def expert_log_ratios(self, es: ExpertState, data: Data) -> jax.Array:
     """log η_E [N], normalised over D_O."""
