@@ -24,7 +24,7 @@ efficiency = speed-up / n.
 Agreement: every strong run starts from the same initial state and keys as the 1-device run;
 after its first (warm-up) call — --doi-outer outer steps, --domino-iterations iterations — its
 results are compared with the 1-device run's: DOI the metrics of every outer step (σ(μ_z),
-φ_z, η statistics over the whole dataset, losses; the state's max |Δ| is reported, not checked:
+φ_z, η statistics over the statistics rows, losses; the state's max |Δ| is reported, not checked:
 Adam turns noise in a ~0 gradient into a full-size step), DOMINO the actor/critic parameters
 and the metrics of every iteration. Only the order of floating-point
 reductions differs, so they should agree to `|x_n − x_1| ≤ tol·(1 + |x_1|)` for every entry
@@ -103,7 +103,7 @@ def doi_run(cfg, off, ex, n: int, sweep: int, outer: int) -> dict:
   compile_s = time.perf_counter() - t
   st, m = c(st, jnp.int32(0))
   jax.block_until_ready((st, m))
-  # Checked: the metrics (σ(μ), φ and η statistics over the whole dataset, losses). The raw
+  # Checked: the metrics (σ(μ), φ and η statistics over the statistics rows, losses). The raw
   # parameters are only reported: Adam turns reduction-order noise in a ~0 gradient (e.g. the
   # value head's bias, whose DICE gradient nearly cancels) into a full-size step of either sign.
   sample = {"checked": _host(m), "reported": _host(st)}

@@ -9,7 +9,10 @@
 # Environment (optional): CONFIG (paper), DATA (data/$CONFIG), RUN (runs/$CONFIG), and extra
 # options COLLECT_ARGS, TRAIN_ARGS, EVAL_ARGS (word-split), e.g.
 #   COLLECT_ARGS="--domino.num-iterations 1200 --domino.checkpoint-iters 0 30 60 300 900 1200"
-# NO_GPU_SETUP=1 skips experiments/gpu_setup.sh (a CPU dry run).
+# STUDY_ARGS (e.g. "--gp-weights 10 1 0 --reward-scales 1 4") adds a stage after collect:
+# experiments/expert_ratio_study.py on the data, results in $DATA/expert_ratio_study.json (and $OUT).
+# NO_GPU_SETUP=1 skips experiments/gpu_setup.sh (a CPU dry run). Every call first checks the
+# renderer (experiments/render_check.py → $OUT/render_check.gif, a few seconds).
 set -uo pipefail
 budget=${1:-540}
 start=$(date +%s)
@@ -30,9 +33,18 @@ stage() {  # stage NAME DONE-FILE COMMAND...
   echo "[$name] $(date +%T) stopped after $(( $(date +%s) - t0 ))s" | tee -a "$log"
   [ -e "$done_file" ]
 }
+$PY experiments/render_check.py "$OUT/render_check.gif" 2>&1 | grep -v warp | tail -2 | tee -a "$log"
+study() {  # optional: η_E's mass on the expert rows against λ_gp / κ (pre-compute only)
+  [ -n "${STUDY_ARGS:-}" ] || return 0
+  # shellcheck disable=SC2086
+  stage study "$DATA/expert_ratio_study.json" $PY experiments/expert_ratio_study.py --data "$DATA" \
+      --config "$CONFIG" --out "$DATA/expert_ratio_study.json" $STUDY_ARGS
+  (( $(left) > 30 ))  # a failed study does not hold up training; running out of time does
+}
 # shellcheck disable=SC2086
 stage collect "$DATA/expert.hdf5" $PY -m doi_jax.cli collect --config "$CONFIG" --out "$DATA" --no-progress \
     ${COLLECT_ARGS:-} \
+  && study \
   && stage train "$RUN/ratios.npz" $PY -m doi_jax.cli train --data "$DATA" --config "$CONFIG" \
        --out "$RUN" --epsilon 0 1 2 4 ${TRAIN_ARGS:-} \
   && stage eval "$RUN/report.md" $PY -m doi_jax.cli eval --run "$RUN" --data "$DATA" \
@@ -42,6 +54,7 @@ for f in "$DATA/training/metrics.jsonl" "$DATA/collect.json" "$RUN/config.json" 
          "$RUN/precompute.json" "$RUN/eval.json" "$RUN/report.md" "$RUN/figures"; do
   [ -e "$f" ] && files+=("$f")
 done
+[ -e "$DATA/expert_ratio_study.json" ] && cp "$DATA/expert_ratio_study.json" "$OUT/"
 [ ${#files[@]} -gt 0 ] && tar czf "$OUT/paper_results.tar.gz" "${files[@]}"
 echo "packed: ${files[*]:-nothing}" | tee -a "$log"
 # One strip of all skills comes back beside the tarball when it is small enough to be fetched.

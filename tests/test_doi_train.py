@@ -310,6 +310,26 @@ def test_statistics_on_a_subsample_of_rows(pair):
   chex.assert_tree_all_finite((m_sub, le_sub))
 
 
+def test_subsample_run_in_two_chunks_equals_one_chunk(pair):
+  """With statistics rows drawn per outer step, a run split in chunks (what resume does) draws
+  the same rows and ends bit-identical to one uninterrupted chunk."""
+  from doi_jax.doi.trainer import Normalizer, Trainer, make_mesh, put_data, stack
+  off, ex = pair
+  mesh = make_mesh(1)
+  data = put_data(off, ex, off.projection, Normalizer.fit(off.observations), mesh)
+  cfg = dataclasses.replace(TINY_CFG, ratio_rows=off.num_rows // 3)
+  tr = Trainer(cfg, off.obs_dim, off.act_dim, len(off.projection), off.num_rows, mesh)
+  le = jnp.zeros(off.num_rows)
+  eps, fs, key = jnp.array([0.0, 1.0]), jnp.full(2, jnp.nan), jax.random.PRNGKey(5)
+  st0 = stack(tr.init_doi(jax.random.PRNGKey(1)), 2)
+  run = lambda s, start, n: jax.jit(lambda s: tr.run_chunk(s, eps, fs, le, data, jnp.int32(start), key, n))(s)
+  one, m_one = run(st0, 0, 4)
+  half, m_a = run(st0, 0, 2)
+  two, m_b = run(half, 2, 2)
+  chex.assert_trees_all_equal(one, two)
+  chex.assert_trees_all_equal(m_one["phi_kl"], jnp.concatenate([m_a["phi_kl"], m_b["phi_kl"]], axis=1))
+
+
 def test_expert_reward_scale_multiplies_the_classifier_logit(tiny_trainer, pair):
   from doi_jax.doi.trainer import Trainer
   tr, data, _ = tiny_trainer

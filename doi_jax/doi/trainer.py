@@ -9,9 +9,13 @@ Everything here is pure and runs on the device:
 The key of outer step t is fold_in(run_key, t): a resumed run draws the same numbers as an
 uninterrupted one. Every sweep entry uses the same keys (common random numbers).
 
+Rows: rewards and η are evaluated on each batch's rows, and η's normaliser, φ_z and the logged
+diversity on `ratio_rows` statistics rows per outer step, so a step's cost does not grow with
+|D_O|; a dataset of at most `ratio_rows` rows uses all of them and whole-dataset tables instead.
+
 Sharding: the dataset is resident and replicated on a 1-D mesh (axis "data"); each batch's
 row indices are constrained to be split over "data", so the gathered batch, the per-row
-losses and the whole-dataset passes are data-parallel (XLA inserts the gradient all-reduce).
+losses and the passes over many rows are data-parallel (XLA inserts the gradient all-reduce).
 The same code runs on 1 or N devices (and hosts, see doi_jax/train.py).
 """
 
