@@ -348,7 +348,7 @@ class Trainer:
     log_norm = dice.log_mean_exp(e_s)
     log_eta = dice.log_ratios(e_s, cfg.log_ratio_clip, log_norm=log_norm)  # [Z, S]
     chex.assert_shape(log_eta, (z, rows.shape[0]))
-    if self.tabulate:  # the statistics rows are D_O in order: log_eta is the table
+    if self.tabulate and self.num_rows <= cfg.ratio_rows:  # statistics rows = D_O in order: a table
       eta_rows = lambda i: log_eta[:, i]
     else:
       eta_rows = lambda i: dice.log_ratios(e_rows(i)[0], cfg.log_ratio_clip, log_norm=log_norm)
