@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 import tempfile
 import time
@@ -24,17 +23,16 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from doi_jax.errors import UserError  # noqa: E402
+from doi_jax.fileio import write_json  # noqa: E402
+
 
 def _phase1_ratios(tr, data, reward, key):
   """Phase 1 of the pre-compute (V_E, then log η over D_O) with a given reward [N] instead of R_E."""
-  from doi_jax.doi import dice
-  value = tr.init_expert(key).value
-  value, _ = tr.scan_steps(tr.steps["expert_value"], value,
+  value, _ = tr.scan_steps(tr.steps["expert_value"], tr.init_expert(key).value,
                            lambda k: tr.value_batch(data, k, lambda i: reward[i][None]), key,
                            tr.cfg.expert_value_steps)
-  rows = tr.residual_rows(value.params, tr.expert_value_net.apply, lambda i: (reward[i][None], ()), data)
-  e, _ = tr.over_dataset(rows, tr.num_rows)
-  return dice.log_ratios(e, tr.cfg.log_ratio_clip)[0]
+  return tr.single_log_ratios(value.params, reward, data)
 
 
 def main(argv=None) -> int:
@@ -57,8 +55,17 @@ def main(argv=None) -> int:
   if bool(args.data) == args.synthetic:
     ap.error("give exactly one of --data DIR and --synthetic")
 
+  try:
+    return study(args)
+  except UserError as e:  # a bad dataset folder or option: the message names it
+    print(f"expert_ratio_study: {e}", file=sys.stderr)
+    return 2
+
+
+def study(args) -> int:
   import jax
   import jax.numpy as jnp
+  from doi_jax import configs
   from doi_jax.dataset import load_pair
   from doi_jax.doi.config import NAMED
   from doi_jax.doi.trainer import Normalizer, Trainer, make_mesh, put_data
@@ -69,11 +76,11 @@ def main(argv=None) -> int:
                                expert_fraction=1 / 160, n_expert_episodes=100, seed=args.seed)
   off, ex = load_pair(data_dir)
   if "is_expert" not in off.infos:
-    raise SystemExit(f"{data_dir}/offline.hdf5 has no infos/is_expert: nothing to measure")
+    raise UserError(f"{data_dir}/offline.hdf5 has no infos/is_expert: nothing to measure")
   is_exp = np.asarray(off.infos["is_expert"]).astype(bool)
   groups = {k: np.asarray(off.infos[k]).astype(np.int64) for k in ("checkpoint", "skill")
             if k in off.infos and off.infos[k].ndim == 1 and len(np.unique(off.infos[k])) <= 64}
-  base = NAMED[args.config]
+  base = configs.pick(NAMED, args.config)
   for name in ("classifier_steps", "expert_value_steps"):
     if getattr(args, name) is not None:
       base = dataclasses.replace(base, **{name: getattr(args, name)})
@@ -86,6 +93,7 @@ def main(argv=None) -> int:
   print(f"{data_dir}: {off.num_rows} rows, expert rows {is_exp.mean():.4%}")
   for gp, kappa in [(g, k) for g in args.gp_weights for k in args.reward_scales]:
     cfg = dataclasses.replace(base, gp_weight=gp, expert_reward_scale=kappa, seed=args.seed)
+    cfg.validate()
     tr = Trainer(cfg, off.obs_dim, off.act_dim, len(off.projection), off.num_rows, mesh)
     t = time.time()
     es, m, log_eta_e = jax.jit(tr.precompute)(jax.random.PRNGKey(args.seed), data)
@@ -116,7 +124,7 @@ def main(argv=None) -> int:
     results["runs"].append(run)
     print(f"oracle R = {gap:g}·is_expert: η mass on expert rows {run['eta_expert_share_on_expert_rows']:.1%}",
           flush=True)
-  Path(args.out).write_text(json.dumps(results, indent=2) + "\n")
+  write_json(Path(args.out), results)  # atomic: no half-written file
   return 0
 
 

@@ -208,6 +208,8 @@ def test_bad_options_are_user_errors(data_dir, tmp_path, capsys):
     train.main(["--data", str(data_dir), "--out", str(run), *TINY, "--num-skills", "1"])
   with pytest.raises(UserError, match="fixed-sigma"):
     train.main(["--data", str(data_dir), "--out", str(run), *TINY, "--fixed-sigma", "1.5"])
+  with pytest.raises(UserError, match="expert-reward-scale"):
+    train.main(["--data", str(data_dir), "--out", str(run), *TINY, "--expert-reward-scale", "0"])
   with pytest.raises(UserError, match="--data"):
     train.main(["--out", str(run)])
   with pytest.raises(UserError, match="unknown config"):

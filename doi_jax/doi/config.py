@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Literal
 
 from doi_jax.errors import UserError
@@ -122,6 +123,8 @@ class DOIConfig:
     for name in ("classifier_steps", "expert_value_steps", "expert_policy_steps"):
       if getattr(self, name) < 1:
         raise UserError(f"--{name.replace('_', '-')} {getattr(self, name)}: must be >= 1")
+    if not (self.expert_reward_scale > 0 and math.isfinite(self.expert_reward_scale)):
+      raise UserError(f"--expert-reward-scale {self.expert_reward_scale}: must be a finite number > 0")
     if not 0.0 < self.gamma < 1.0:
       raise UserError(f"--gamma {self.gamma}: must lie in (0, 1)")
 

@@ -238,9 +238,12 @@ class Trainer:
 
   def expert_log_ratios(self, es: ExpertState, data: Data) -> jax.Array:
     """log η_E [N], normalised over D_O."""
-    r = self.expert_reward(es, data)
-    rows = self.residual_rows(es.value.params, self.expert_value_net.apply,
-                              lambda i: (r[i][None], ()), data)
+    return self.single_log_ratios(es.value.params, self.expert_reward(es, data), data)
+
+  def single_log_ratios(self, value_params, reward: jax.Array, data: Data) -> jax.Array:
+    """log η [N] over D_O of a one-skill value net (V_E's shape) for a reward [N]."""
+    rows = self.residual_rows(value_params, self.expert_value_net.apply,
+                              lambda i: (reward[i][None], ()), data)
     e, _ = self.over_dataset(rows, self.num_rows)
     return dice.log_ratios(e, self.cfg.log_ratio_clip)[0]
 
