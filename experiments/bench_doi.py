@@ -127,6 +127,8 @@ def main(argv=None) -> int:
   ap.add_argument("--outer", type=int, default=3, help="timed outer steps")
   ap.add_argument("--ratio-rows", type=int, default=None,
                   help="override the config's ratio_rows (statistics rows per outer step)")
+  ap.add_argument("--matmul-precision", choices=["highest", "high", "default"], default=None,
+                  help="override the config's matmul_precision (high/default allow TF32 on GPUs)")
   ap.add_argument("--no-precompute", action="store_true")
   ap.add_argument("--no-torch", action="store_true")
   ap.add_argument("--tiny", action="store_true", help="CPU smoke test: tiny data, nets and steps")
@@ -141,6 +143,8 @@ def main(argv=None) -> int:
                               expert_value_steps=20, expert_policy_steps=20)
   if args.ratio_rows is not None:
     cfg = dataclasses.replace(cfg, ratio_rows=args.ratio_rows)
+  if args.matmul_precision is not None:
+    cfg = dataclasses.replace(cfg, matmul_precision=args.matmul_precision)
   off, ex = synthetic(args.rows, args.obs_dim, args.act_dim, args.episode, args.expert_rows)
   res = {"rows": args.rows, "obs_dim": args.obs_dim, "act_dim": args.act_dim, "config": args.config,
          "batch_size": cfg.batch_size, "grad_steps": cfg.grad_steps, "outer_steps": cfg.outer_steps,

@@ -8,6 +8,12 @@ dataset whose offline file marks its expert rows in `infos/is_expert`, and print
 share of η_E's mass (η_E has mean 1 over D_O) on the expert rows and on each `infos/checkpoint`
 or `infos/skill` group, the classifier's final accuracy, and R_E's range; `--reward-scales`
 tries R_E = κ · logit, `--oracle-gaps` an oracle reward (no classifier). Writes --out (JSON).
+
+`--knn K` (default 64; 0 skips) adds two yardsticks that need no classifier training
+(doi_jax/doi/diagnostics.py): the *Π ceiling* E_{Π~D_E}[P(is_expert | Π)] — the share η_E gets on
+the expert rows when it equals d_E(Π)/d_O(Π) exactly — and Phase 1 solved with the k-NN
+estimate of log d_E(Π)/d_O(Π) as the reward (the best a state classifier can do, dynamics
+included). If the classifier's share is near these, the data, not the learner, limits it.
 """
 
 from __future__ import annotations
@@ -49,11 +55,15 @@ def main(argv=None) -> int:
   ap.add_argument("--oracle-gaps", type=float, nargs="*", default=[],
                   help="also solve Phase 1 with the oracle reward R = GAP · infos/is_expert (no classifier): "
                        "how far R_E must separate the expert rows for η_E to move its mass there")
+  ap.add_argument("--knn", type=int, default=64,
+                  help="k of the k-NN yardsticks in Π space (Π ceiling, k-NN reward oracle); 0 skips them")
   ap.add_argument("--seed", type=int, default=0)
   ap.add_argument("--out", default="expert_ratio_study.json")
   args = ap.parse_args(argv)
   if bool(args.data) == args.synthetic:
     ap.error("give exactly one of --data DIR and --synthetic")
+  if args.knn < 0:
+    ap.error(f"--knn must be ≥ 0, got {args.knn}")
 
   try:
     return study(args)
@@ -124,8 +134,40 @@ def study(args) -> int:
     results["runs"].append(run)
     print(f"oracle R = {gap:g}·is_expert: η mass on expert rows {run['eta_expert_share_on_expert_rows']:.1%}",
           flush=True)
+  if args.knn:
+    results["knn"] = knn_yardsticks(base, off, ex, is_exp, data, mesh, args)
   write_json(Path(args.out), results)  # atomic: no half-written file
   return 0
+
+
+def knn_yardsticks(base, off, ex, is_exp, data, mesh, args) -> dict:
+  """The Π ceiling and the k-NN-reward Phase 1 (see the module doc)."""
+  import jax
+  import jax.numpy as jnp
+  from doi_jax.doi.diagnostics import expert_row_ceiling, knn_log_ratio, standardize
+  from doi_jax.doi.trainer import Trainer
+  p_off = off.observations[:, off.projection]
+  p_ex = standardize(ex.observations[:, off.projection], p_off)
+  p_off = standardize(p_off, p_off)
+  t = time.time()
+  ceiling = expert_row_ceiling(p_off, is_exp, p_ex, k=args.knn, seed=args.seed)
+  reward = knn_log_ratio(p_off, p_ex, p_off, k=args.knn)
+  knn_s = time.time() - t
+  tr = Trainer(dataclasses.replace(base, seed=args.seed), off.obs_dim, off.act_dim, len(off.projection),
+               off.num_rows, mesh)
+  r = jnp.asarray(reward, jnp.float32)
+  eta = np.exp(np.asarray(jax.jit(lambda k: _phase1_ratios(tr, data, r, k))(jax.random.PRNGKey(args.seed)),
+                          np.float64))
+  out = {"k": args.knn, "seconds": time.time() - t, "knn_seconds": knn_s,
+         "pi_ceiling_share_on_expert_rows": ceiling,
+         "knn_reward_eta_share_on_expert_rows": float(eta[is_exp].sum() / eta.size),
+         "knn_reward_expert_rows_mean": float(reward[is_exp].mean()),
+         "knn_reward_other_rows_mean": float(reward[~is_exp].mean())}
+  print(f"k-NN (k = {args.knn}) in Π space: ceiling E_dE[P(is_expert | Π)] = {ceiling:.1%}; Phase 1 with the "
+        f"k-NN log d_E/d_O reward puts {out['knn_reward_eta_share_on_expert_rows']:.1%} of η on the expert rows "
+        f"(mean reward expert rows {out['knn_reward_expert_rows_mean']:.2f} vs others "
+        f"{out['knn_reward_other_rows_mean']:.2f})", flush=True)
+  return out
 
 
 if __name__ == "__main__":
