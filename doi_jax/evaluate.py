@@ -308,9 +308,13 @@ def env_settings(offline, data_dir: Path | None) -> dict:
 # Offline metrics
 
 
-def offline_metrics(ratios: dict[str, np.ndarray], offline=None) -> dict:
+PI_CEILING_K = 64  # neighbours of the k-NN Π ceiling in eval.json
+
+
+def offline_metrics(ratios: dict[str, np.ndarray], offline=None, expert_data=None) -> dict:
   """η summaries per (ε, skill), the expert's, the pairwise ℓ1 per ε, and (when the data labels its behaviours in
-  infos/skill) the share of each skill's ratio mass on each data behaviour."""
+  infos/skill) the share of each skill's ratio mass on each data behaviour. With `expert_data` (D_E's states) and
+  infos/is_expert, also the Π ceiling of η_E's share on the expert rows (doi_jax/doi/diagnostics.py)."""
   eta, eps = ratios["eta"], ratios["epsilon"]
   out = {
       "epsilon": eps.tolist(),
@@ -334,6 +338,15 @@ def offline_metrics(ratios: dict[str, np.ndarray], offline=None) -> dict:
         shares.append({"by": f"infos/{key}", "labels": labels.tolist(), "share": share.tolist(),
                        "expert_share": expert.tolist(), "row_share": rows.tolist()})
     out["behaviour_share"] = shares or None
+    if expert_data is not None and "is_expert" in offline.infos and offline.infos["is_expert"].ndim == 1:
+      from doi_jax.doi.diagnostics import expert_row_ceiling, standardize
+      p_off = offline.observations[:, offline.projection]
+      is_exp = np.asarray(offline.infos["is_expert"]).astype(bool)
+      out["expert_pi_ceiling"] = {
+          "k": PI_CEILING_K, "expert_rows_eta_share": float(ratios["eta_expert"][is_exp].sum() / eta.shape[2]),
+          "share": expert_row_ceiling(standardize(p_off, p_off), is_exp,
+                                      standardize(expert_data.observations[:, offline.projection], p_off),
+                                      k=PI_CEILING_K)}
   return out
 
 
@@ -525,13 +538,16 @@ def evaluate_run(run: Path, cfg: EvalConfig, data_dir: Path | None) -> RunResult
   log = read_training_log(run)
   e_count, z_count = ratios["eta"].shape[:2]
 
-  offline = None
+  offline = expert_states = None
   if data_dir is not None:
     from doi_jax.dataset import load_offline
     offline = load_offline(data_dir / "offline.hdf5")
     if offline.num_rows != ratios["eta"].shape[2]:
       raise UserError(f"{run / 'ratios.npz'} has {ratios['eta'].shape[2]} rows but {offline.path} has "
                       f"{offline.num_rows}: --data is not the dataset this run was trained on")
+    if (data_dir / "expert.hdf5").exists():
+      from doi_jax.dataset import load_expert
+      expert_states = load_expert(data_dir / "expert.hdf5", offline)
 
   sweep = sweep_of(ratios, config)
   _log(f"{run}: offline metrics over {ratios['eta'].shape[2]} transitions, {', '.join(sweep['labels'])}, "
@@ -539,7 +555,7 @@ def evaluate_run(run: Path, cfg: EvalConfig, data_dir: Path | None) -> RunResult
   summary: dict[str, Any] = {
       "run": str(run), "data": None if data_dir is None else str(data_dir), "epsilon": sweep["epsilon"],
       "sweep": sweep, "num_skills": int(z_count), "train_command": train_command(run, config),
-      "offline": offline_metrics(ratios, offline), "online": None, "obstacle": None, "notes": [],
+      "offline": offline_metrics(ratios, offline, expert_states), "online": None, "obstacle": None, "notes": [],
   }
   if data_dir is None:
     summary["notes"].append("no dataset folder (neither --data nor a readable RUN/config.json `data`): no data "
@@ -853,6 +869,13 @@ def report_sections(s: dict, agg: dict, figs: dict[str, str]) -> list[str]:
     for e, lab in enumerate(labels):
       for z in range(z_count):
         L.append(f"| {lab} | {z} | " + " | ".join(f"{v:.2f}" for v in bs["share"][e][z]) + " |")
+    c = s["offline"].get("expert_pi_ceiling")
+    if key == "is_expert" and c:
+      L.append(f"\nη_E puts {c['expert_rows_eta_share']:.1%} of its mass on the expert rows; a perfect state "
+               f"classifier on Π(s) would put {c['share']:.1%} there (η_E = d_E(Π)/d_O(Π), no dynamics; k-NN "
+               f"estimate, k = {c['k']}). A low ceiling means the data's other behaviours share the expert's projected "
+               "states, so no reward on Π(s) can single the expert rows out; η_E far below it means the classifier "
+               "is the limit.")
   L += _fig(figs, "fig2a", "Fig. 2a — distribution of η_z over D_O per skill (smallest vs largest sweep entry)")
   L += _fig(figs, "fig2b", "Fig. 2b — mean pairwise ℓ1 distance of the skills' ratios vs ε")
   L += _fig(figs, "figS1", "Fig. S1 — diversity (ℓ1 of η, SR distance) vs fixed σ(μ_z)")

@@ -11,6 +11,7 @@
 #   COLLECT_ARGS="--domino.num-iterations 1200 --domino.checkpoint-iters 0 30 60 300 900 1200"
 # STUDY_ARGS (e.g. "--gp-weights 10 1 0 --reward-scales 1 4") adds a stage after collect:
 # experiments/expert_ratio_study.py on the data, results in $DATA/expert_ratio_study.json (and $OUT).
+# Carry .whl (and .gl, from experiments/make_gl_loader.sh, where the machine lacks a GL loader for EGL).
 # NO_GPU_SETUP=1 skips experiments/gpu_setup.sh (a CPU dry run). Every call first checks the
 # renderer (experiments/render_check.py → $OUT/render_check.gif, a few seconds).
 set -uo pipefail

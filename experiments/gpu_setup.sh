@@ -6,3 +6,16 @@ python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upg
 export PYTHONPATH=/tmp/site:$PWD
 export JAX_DEFAULT_MATMUL_PRECISION=highest MUJOCO_GL=egl NCCL_NVLS_ENABLE=0
 export XLA_PYTHON_CLIENT_PREALLOCATE=false
+# The renderer: with MUJOCO_GL=egl a broken EGL makes `import mujoco` itself fail, so check it
+# here. Without a GL loader on the machine, the carried .gl folder (experiments/make_gl_loader.sh)
+# provides one for NVIDIA's EGL driver; if EGL still fails, rendering is switched off (no videos;
+# collect/train/eval go on).
+export PYOPENGL_PLATFORM=egl
+_egl_ok() { python3 -c "from mujoco.egl import GLContext as C; c = C(64, 64); c.make_current(); c.free()" >/dev/null 2>&1; }
+if ! _egl_ok && [ -e .gl/libEGL.so.1 ]; then
+  export LD_LIBRARY_PATH=$PWD/.gl${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}
+  export __EGL_VENDOR_LIBRARY_FILENAMES=$PWD/.gl/10_nvidia.json
+fi
+if _egl_ok; then echo "gpu_setup: EGL rendering works"; else
+  echo "gpu_setup: EGL rendering unavailable here; MUJOCO_GL=disabled (no videos)"; export MUJOCO_GL=disabled
+fi

@@ -155,10 +155,14 @@ def test_eval_without_simulator_writes_offline_metrics_and_figures(synthetic_run
   is_exp = ev["offline"]["behaviour_share"][1]
   np.testing.assert_allclose(sum(is_exp["expert_share"]), 1.0, rtol=1e-4)  # η_E has mean 1 over D_O
   np.testing.assert_allclose(is_exp["row_share"], [0.9, 0.1])  # 1 of the 10 episodes is the expert's
+  c = ev["offline"]["expert_pi_ceiling"]  # the synthetic expert drives to its own velocity: above its row share
+  assert c["k"] == evaluate.PI_CEILING_K and 0.1 < c["share"] <= 1.0
+  np.testing.assert_allclose(c["expert_rows_eta_share"], is_exp["expert_share"][1], rtol=1e-6)
   assert ev["seeds"]["aggregate"]["l1_pairwise"]["n"] == 2
   for key in ("fig2a", "fig2b", "fig4a", "fig4b"):
     assert (synthetic_run / "figures" / ev["figures"][key]).stat().st_size > 1000
   report = (synthetic_run / "report.md").read_text()
+  assert "a perfect state classifier on Π(s) would put" in report
   assert "No simulation" in report and "doi train --data" in report and "doi eval --run" in report
   for f in ev["figures"].values():
     assert f"figures/{f}" in report
