@@ -545,7 +545,7 @@ def evaluate_run(run: Path, cfg: EvalConfig, data_dir: Path | None) -> RunResult
     if offline.num_rows != ratios["eta"].shape[2]:
       raise UserError(f"{run / 'ratios.npz'} has {ratios['eta'].shape[2]} rows but {offline.path} has "
                       f"{offline.num_rows}: --data is not the dataset this run was trained on")
-    if (data_dir / "expert.hdf5").exists():
+    if "is_expert" in offline.infos and (data_dir / "expert.hdf5").exists():  # for the Π ceiling
       from doi_jax.dataset import load_expert
       expert_states = load_expert(data_dir / "expert.hdf5", offline)
 

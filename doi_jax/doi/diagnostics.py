@@ -9,7 +9,7 @@ from the data alone,
 - `expert_row_ceiling`: E_{Π ~ d_E}[P(is_expert | Π)] over D_O — the share of η_E's mass on the
   expert rows when η_E = d_E(Π)/d_O(Π) exactly (no dynamics constraint; trajectory consistency
   can move it either way).
-Used by experiments/expert_ratio_study.py; CPU/NumPy (scipy's k-d tree), any Π dimension.
+Used by `doi eval` (the ceiling, in eval.json and report.md) and experiments/expert_ratio_study.py; CPU/NumPy (scipy's k-d tree), any Π dimension.
 """
 
 from __future__ import annotations
