@@ -25,6 +25,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from doi_jax.fileio import write_json  # noqa: E402
+
 
 def synthetic(rows: int, obs_dim: int, act_dim: int, episode: int, expert_rows: int, seed: int = 0):
   """Random data of the paper's shape (speed only): episodes of `episode` steps, time-outs."""
@@ -171,7 +173,7 @@ def main(argv=None) -> int:
           f"sequential PyTorch runs)")
   else:
     print(f"PyTorch baseline skipped: {tt['skipped']}")
-  Path(args.out).write_text(json.dumps(res, indent=2) + "\n")
+  write_json(args.out, res)  # atomic
   return 0
 
 

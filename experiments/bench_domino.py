@@ -20,6 +20,7 @@ import time
 import jax
 
 from doi_jax import brax_compat  # noqa: E402
+from doi_jax.fileio import write_json  # noqa: E402
 
 brax_compat.install()  # before brax.training is imported
 
@@ -88,8 +89,7 @@ def main():
     rec.update(bench_brax(env, args))
     rec["ratio_ours_over_brax"] = rec["ours_sps"] / rec["brax_sps"]
   print(json.dumps(rec))
-  with open(args.out, "w") as f:
-    json.dump(rec, f, indent=2)
+  write_json(args.out, rec)  # atomic
 
 
 if __name__ == "__main__":

@@ -11,12 +11,13 @@ Both loops are one jitted `lax.scan` of vmapped steps with random actions (unifo
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 import jax
 import jax.numpy as jnp
 from mujoco import mjx
+
+from doi_jax.fileio import write_json
 
 
 def _time(fn, *args, repeats: int) -> float:
@@ -94,8 +95,7 @@ def main(argv=None) -> int:
     print(f"{n:>6} {r['env_steps_per_s']:>14,.0f} {r['bare_4x_mjx_step_per_s']:>20,.0f} {r['overhead_ratio']:>9.2f}",
           flush=True)
   if args.json:
-    with open(args.json, "w") as f:
-      json.dump(results, f, indent=2)
+    write_json(args.json, results)  # atomic
   return 0
 
 

@@ -42,7 +42,6 @@ os.environ["NCCL_NVLS_ENABLE"] = "0"  # before jax (and so NCCL) is loaded: no N
 
 import argparse  # noqa: E402
 import dataclasses  # noqa: E402
-import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -53,6 +52,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_doi import synthetic  # noqa: E402  (the same synthetic dataset as bench_doi.py)
+from doi_jax.fileio import write_json  # noqa: E402
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -255,7 +255,7 @@ def main(argv=None) -> int:
           if "domino" in res else [])
   print(f"\nagreement: {'FAIL' if failed else 'OK'} (strong runs vs n=1; " + "; ".join(what)
         + "; entry-wise |Δ| ≤ tol·(1+|x_1|))")
-  Path(args.out).write_text(json.dumps(res, indent=2) + "\n")
+  write_json(args.out, res)  # atomic
   print(f"wrote {args.out}")
   return 1 if failed else 0
 

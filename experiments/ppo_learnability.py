@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
 import time
 
 import jax
@@ -23,6 +22,7 @@ import numpy as np
 
 
 from doi_jax import brax_compat  # noqa: E402
+from doi_jax.fileio import write_json  # noqa: E402
 
 brax_compat.install()  # before brax.training is imported
 
@@ -111,8 +111,7 @@ def main(argv=None) -> int:
         f"falls {result['fall_fraction']:.2f}, return {result['mean_return']:.1f}, "
         f"length {result['mean_episode_length']:.0f}")
   if args.json:
-    with open(args.json, "w") as f:
-      json.dump(result, f, indent=2)
+    write_json(args.json, result)  # atomic
   return 0
 
 
