@@ -339,14 +339,12 @@ def offline_metrics(ratios: dict[str, np.ndarray], offline=None, expert_data=Non
                        "expert_share": expert.tolist(), "row_share": rows.tolist()})
     out["behaviour_share"] = shares or None
     if expert_data is not None and "is_expert" in offline.infos and offline.infos["is_expert"].ndim == 1:
-      from doi_jax.doi.diagnostics import expert_row_ceiling, standardize
-      p_off = offline.observations[:, offline.projection]
+      from doi_jax.doi.diagnostics import expert_row_ceiling, projected
       is_exp = np.asarray(offline.infos["is_expert"]).astype(bool)
+      p_off, p_ex = projected(offline, expert_data)
       out["expert_pi_ceiling"] = {
           "k": PI_CEILING_K, "expert_rows_eta_share": float(ratios["eta_expert"][is_exp].sum() / eta.shape[2]),
-          "share": expert_row_ceiling(standardize(p_off, p_off), is_exp,
-                                      standardize(expert_data.observations[:, offline.projection], p_off),
-                                      k=PI_CEILING_K)}
+          "share": expert_row_ceiling(p_off, is_exp, p_ex, k=PI_CEILING_K)}
   return out
 
 

@@ -88,6 +88,8 @@ def study(args) -> int:
   if "is_expert" not in off.infos:
     raise UserError(f"{data_dir}/offline.hdf5 has no infos/is_expert: nothing to measure")
   is_exp = np.asarray(off.infos["is_expert"]).astype(bool)
+  if args.knn > off.num_rows:
+    raise UserError(f"--knn {args.knn}: more neighbours than {data_dir}/offline.hdf5 has rows ({off.num_rows})")
   groups = {k: np.asarray(off.infos[k]).astype(np.int64) for k in ("checkpoint", "skill")
             if k in off.infos and off.infos[k].ndim == 1 and len(np.unique(off.infos[k])) <= 64}
   base = configs.pick(NAMED, args.config)
@@ -144,11 +146,9 @@ def knn_yardsticks(base, off, ex, is_exp, data, mesh, args) -> dict:
   """The Π ceiling and the k-NN-reward Phase 1 (see the module doc)."""
   import jax
   import jax.numpy as jnp
-  from doi_jax.doi.diagnostics import expert_row_ceiling, knn_log_ratio, standardize
+  from doi_jax.doi.diagnostics import expert_row_ceiling, knn_log_ratio, projected
   from doi_jax.doi.trainer import Trainer
-  p_off = off.observations[:, off.projection]
-  p_ex = standardize(ex.observations[:, off.projection], p_off)
-  p_off = standardize(p_off, p_off)
+  p_off, p_ex = projected(off, ex)
   t = time.time()
   ceiling = expert_row_ceiling(p_off, is_exp, p_ex, k=args.knn, seed=args.seed)
   reward = knn_log_ratio(p_off, p_ex, p_off, k=args.knn)

@@ -5,11 +5,12 @@
 # .gl with the device run; experiments/gpu_setup.sh uses it only when EGL does not work without it.
 set -euo pipefail
 src=${1:-/usr/lib/x86_64-linux-gnu}
-mkdir -p .gl
-for lib in libEGL.so.1 libOpenGL.so.0 libGLdispatch.so.0; do
+libs=(libEGL.so.1 libOpenGL.so.0 libGLdispatch.so.0)
+for lib in "${libs[@]}"; do  # all present before anything is written
   [ -e "$src/$lib" ] || { echo "make_gl_loader: $src/$lib not found (install libegl1 libopengl0)" >&2; exit 1; }
-  cp -L "$src/$lib" ".gl/$lib"
 done
+mkdir -p .gl
+for lib in "${libs[@]}"; do cp -L "$src/$lib" ".gl/$lib"; done
 
 cat > .gl/10_nvidia.json <<'JSON'
 {"file_format_version": "1.0.0", "ICD": {"library_path": "libEGL_nvidia.so.0"}}

@@ -88,3 +88,10 @@ def test_expert_ratio_study_refuses_a_dataset_without_expert_labels(tmp_path, ca
   assert _study().main(["--data", str(data), "--out", str(tmp_path / "s.json")]) == 2
   assert "infos/is_expert" in capsys.readouterr().err
   assert not (tmp_path / "s.json").exists()
+
+
+def test_expert_ratio_study_refuses_more_neighbours_than_rows(tmp_path, capsys):
+  data = write_synthetic(tmp_path / "data", n_episodes=10, episode_length=10, seed=0)
+  assert _study().main(["--data", str(data), "--knn", "100000", "--out", str(tmp_path / "s.json")]) == 2
+  assert "--knn 100000" in capsys.readouterr().err
+  assert not (tmp_path / "s.json").exists()

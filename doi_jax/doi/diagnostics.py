@@ -24,6 +24,13 @@ def standardize(x: np.ndarray, ref: np.ndarray) -> np.ndarray:
   return (np.asarray(x, np.float64) - ref.mean(0)) / (ref.std(0) + 1e-8)
 
 
+def projected(offline, expert) -> tuple[np.ndarray, np.ndarray]:
+  """Π(s) of D_O's and D_E's states (dataset objects with `observations`; `offline.projection`), both
+  standardised with D_O's statistics: the space the classifier sees and the k-NN estimates use."""
+  p_off = np.asarray(offline.observations)[:, offline.projection]
+  return standardize(p_off, p_off), standardize(np.asarray(expert.observations)[:, offline.projection], p_off)
+
+
 def knn_log_ratio(query: np.ndarray, pos: np.ndarray, neg: np.ndarray, k: int = 64) -> np.ndarray:
   """log d_pos(x)/d_neg(x) at each query row, from the class mix of its k nearest pooled samples.
 
