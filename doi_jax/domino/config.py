@@ -1,7 +1,7 @@
 """Hyper-parameters of the DOMINO-style diverse PPO trainer and of the data collection.
 
-Sources: ALGORITHM.md "Data collection" (Supplementary C of the DOI paper, the authors' lab
-config for Solo12). `default` is sized for `make collect` on a 2-core CPU (every stage runs, in
+Sources: the DOI paper's Supplementary C (how its offline data were collected) and the authors'
+lab configuration for Solo12. `default` is sized for `make collect` on a 2-core CPU (every stage runs, in
 minutes); `paper` is the paper's scale for one GPU.
 """
 

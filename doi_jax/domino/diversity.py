@@ -1,5 +1,5 @@
 """DOMINO diversity: successor features, the repulsive intrinsic reward, and the Lagrange
-multipliers that keep every skill near-optimal (ALGORITHM.md "Data collection").
+multipliers that keep every skill near-optimal (the data collection of the DOI paper, Supplementary C).
 
 Shapes: K skills, F features, rollouts `[T, E]`.
 """

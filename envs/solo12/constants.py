@@ -1,6 +1,7 @@
 """Solo12 robot constants: names, default pose, PD gains, noise levels, observation layout.
 
-Numbers from shared/design/SOLO12.md (robot_properties_solo and the authors' lab config).
+Numbers from the Solo12 robot description (robot_properties_solo: masses, joint limits, default pose)
+and the DOI authors' lab configuration for Solo12 (PD gains, noise levels).
 """
 
 from __future__ import annotations
@@ -36,7 +37,8 @@ PHYSICS_DT = 0.005
 N_SUBSTEPS = 4
 CTRL_DT = PHYSICS_DT * N_SUBSTEPS  # 50 Hz policy
 
-# Observation layout (CONTRACTS.md). Everything in the base frame except `command`.
+# Observation layout: the order in which `Solo12Locomotion` writes its observation vector (the offline data's
+# `observations` columns follow it). Everything in the base frame except `command`.
 OBS_SLICES = {
     "lin_vel": slice(0, 3),
     "ang_vel": slice(3, 6),
