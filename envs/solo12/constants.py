@@ -1,7 +1,7 @@
 """Solo12 robot constants: names, default pose, PD gains, noise levels, observation layout.
 
-Numbers from the Solo12 robot description (robot_properties_solo: masses, joint limits, default pose)
-and the DOI authors' lab configuration for Solo12 (PD gains, noise levels).
+Link, joint and foot names from the Solo12 robot description (robot_properties_solo); default pose, PD gains
+and observation noise levels from the DOI authors' lab configuration for Solo12.
 """
 
 from __future__ import annotations
