@@ -980,17 +980,41 @@ def _json_clean(x: Any) -> Any:
   return x
 
 
-def _set_gl_backend() -> None:
-  """MuJoCo picks its GL backend when it is imported: egl with a GPU, osmesa (software) without."""
-  if "MUJOCO_GL" in os.environ:
+def _set_gl_backend(video: bool = True) -> None:
+  """Chooses MUJOCO_GL before anything imports mujoco (it reads the variable once, at import).
+
+  A backend whose library is missing makes `import mujoco` itself fail, not just rendering, so each candidate is
+  tried in a separate Python first (`video.choose_gl_backend`): egl first with a GPU, osmesa (software) first
+  without; if neither renders, MUJOCO_GL=disabled and the numbers are still computed (no videos; the notes say what
+  to install). A MUJOCO_GL set by the user is kept when it works here. `video=False` (--no-video) needs no GL at
+  all: rendering is switched off without trying anything."""
+  if "mujoco" in sys.modules:  # too late to choose: this process has its backend already
+    return
+  from doi_jax import video as _video
+  if not video:
+    os.environ["MUJOCO_GL"] = "disabled"
+    return
+  asked = os.environ.get("MUJOCO_GL", "").strip()
+  if asked and asked.lower() in _video.GL_OFF:
+    return
+  if asked:
+    err = _video.gl_error(asked)
+    if err is None:
+      return
+    _log(f"MUJOCO_GL={asked} does not render here ({err}); MUJOCO_GL=disabled, no videos")
+    os.environ["MUJOCO_GL"] = "disabled"
     return
   try:
     import jax
     gpu = jax.default_backend() == "gpu"
   except Exception:
     gpu = False
-  os.environ["MUJOCO_GL"] = "egl" if gpu else "osmesa"
-  os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+  backend = _video.choose_gl_backend(("egl", "osmesa") if gpu else ("osmesa", "egl"))
+  os.environ["MUJOCO_GL"] = backend
+  if backend in _video.GL_BACKENDS:
+    os.environ["PYOPENGL_PLATFORM"] = backend  # mujoco refuses a PYOPENGL_PLATFORM that differs from MUJOCO_GL
+  else:
+    _log(f"{_video.GL_HINT}; MUJOCO_GL=disabled, no videos")
 
 
 def _evaluate_group(run: Path, seeds: list[Path], cfg: EvalConfig, data_dir: Path | None
@@ -1039,8 +1063,8 @@ def main(argv: list[str] | None = None) -> int:
       videos = make_videos(main_res, cfg, out_dir / "videos")
       _log(f"{len(videos)} videos in {time.time() - t0:.1f} s")
     except Exception as e:  # a missing GL backend must not cost the numbers: report it and write the rest
-      msg = (f"videos failed ({type(e).__name__}: {e}); MUJOCO_GL={os.environ.get('MUJOCO_GL')} — try "
-             "MUJOCO_GL=osmesa or egl, or --no-video")
+      msg = (f"videos failed ({type(e).__name__}: {e}); MUJOCO_GL={os.environ.get('MUJOCO_GL')} — for videos "
+             "install libosmesa6 (software rendering) or use MUJOCO_GL=egl on a GPU; --no-video skips them")
       _log(msg)
       main_res.summary["notes"].append(msg)
 

@@ -2,13 +2,19 @@
 
 Frames come from `envs.solo12.render_frames` applied to the qpos that the MJX rollout recorded, so the video shows
 exactly the simulated episode that the metrics were computed on. mp4 (H.264 via imageio-ffmpeg) by default, gif
-when the path ends in `.gif`. MuJoCo's renderer needs `MUJOCO_GL` (osmesa on CPU, egl on GPU), set before mujoco is
-imported; `evaluate.main` does that.
+when the path ends in `.gif`.
+
+MuJoCo's renderer needs an OpenGL backend, named by `MUJOCO_GL` before mujoco is first imported: `osmesa` (software,
+Debian package libosmesa6), `egl` (a GPU driver, or Mesa's EGL), or `disabled` (no rendering; everything else in
+mujoco still works). A backend that is named but missing makes `import mujoco` itself fail, so `choose_gl_backend`
+tries each candidate in a separate Python first; `evaluate.main`, `make test` and `make eval` use it.
 """
 
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import warnings
 from pathlib import Path
 from typing import Sequence
@@ -16,6 +22,50 @@ from typing import Sequence
 import numpy as np
 
 from doi_jax.fileio import atomic_path
+
+
+GL_BACKENDS = ("osmesa", "egl")  # the offscreen backends MuJoCo has on Linux
+GL_OFF = ("disable", "disabled", "off", "false", "0")  # MuJoCo's spellings of "no rendering"
+GL_HINT = ("no OpenGL backend for MuJoCo rendering: install libosmesa6 (Debian/Ubuntu: apt-get install libosmesa6) "
+           "or run with MUJOCO_GL=egl on a machine with a GPU driver")
+
+# Renders one 16×16 frame: opening the context alone can succeed on a backend that then fails to draw.
+_PROBE = """
+import mujoco
+m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><light pos="0 0 1"/><geom size=".1"/></worldbody></mujoco>')
+d = mujoco.MjData(m)
+mujoco.mj_forward(m, d)
+with mujoco.Renderer(m, 16, 16) as r:
+  r.update_scene(d)
+  r.render()
+"""
+_probed: dict[str, str | None] = {}
+
+
+def gl_error(backend: str, timeout: float = 120.0) -> str | None:
+  """None when MuJoCo renders offscreen with `MUJOCO_GL=backend` (tried once per process, in a fresh Python);
+  otherwise why it does not (the last line of the error)."""
+  backend = backend.lower().strip()
+  if backend in GL_OFF:
+    return f"rendering is switched off (MUJOCO_GL={backend})"
+  if backend not in _probed:
+    env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
+    try:
+      r = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True, timeout=timeout)
+      lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+      _probed[backend] = None if r.returncode == 0 else (lines[-1] if lines else f"exit code {r.returncode}")
+    except (OSError, subprocess.SubprocessError) as e:
+      _probed[backend] = f"{type(e).__name__}: {e}"
+  return _probed[backend]
+
+
+def choose_gl_backend(prefer: Sequence[str] = GL_BACKENDS) -> str:
+  """The first backend of `prefer` that renders here, else "disabled" (mujoco then imports and simulates, without
+  rendering). Does not look at or set `MUJOCO_GL`."""
+  for b in prefer:
+    if gl_error(b) is None:
+      return b
+  return "disabled"
 
 
 def label(frames: np.ndarray, text: str) -> np.ndarray:
@@ -73,6 +123,11 @@ def write_video(path: str | os.PathLike, frames: np.ndarray, fps: float = 50.0) 
     if path.suffix == ".gif":
       imageio.mimsave(tmp, list(frames), duration=1000.0 / fps, loop=0)
     else:
+      try:
+        import imageio_ffmpeg  # noqa: F401  (imageio's mp4 writer)
+      except ImportError as e:
+        raise RuntimeError("mp4 videos need imageio-ffmpeg: pip install 'doi-jax[video]' (or imageio-ffmpeg), "
+                           "or write gif (doi eval --video-format gif)") from e
       frames = _even(frames)
       writer = imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7, macro_block_size=16,
                                   pixelformat="yuv420p", ffmpeg_log_level="error")

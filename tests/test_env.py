@@ -6,7 +6,6 @@ CPU budget: three compiled (reset, rollout) pairs shared through module-scoped f
 from __future__ import annotations
 
 import dataclasses
-import os
 
 import chex
 import jax
@@ -272,12 +271,10 @@ def test_training_wrapper_restarts_a_fallen_env(obstacle_env):
 
 
 # --- rendering -------------------------------------------------------------------------------------------------------
+@pytest.mark.render  # skipped without an OpenGL backend (tests/conftest.py says what to install)
 def test_render_frames_shape(stand):
-  try:
-    from envs.solo12 import render_frames
-    qpos = np.asarray(stand[2][3]["qpos"][:2, 0])
-    frames = render_frames(qpos, height=48, width=64, obstacle_height=0.6)
-  except Exception as e:  # no OpenGL backend (e.g. libosmesa6 missing, MUJOCO_GL unset on a headless box)
-    pytest.skip(f"no GL backend for mujoco.Renderer (MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}): {e}")
+  from envs.solo12 import render_frames
+  qpos = np.asarray(stand[2][3]["qpos"][:2, 0])
+  frames = render_frames(qpos, height=48, width=64, obstacle_height=0.6)
   assert frames.shape == (2, 48, 64, 3) and frames.dtype == np.uint8
   assert frames.std() > 0  # not a blank image

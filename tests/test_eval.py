@@ -4,10 +4,7 @@ Monte Carlo path)."""
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("MUJOCO_GL", "osmesa")  # before anything imports mujoco
-
+# MUJOCO_GL: tests/conftest.py picks a working backend (or disabled) before anything imports mujoco.
 import json
 import shutil
 from pathlib import Path
@@ -221,6 +218,7 @@ def _write_tiny_solo12_data(d: Path, n_ep: int = 6, t_len: int = 10) -> Path:
 
 
 @pytest.mark.slow
+@pytest.mark.render  # asserts the videos: skipped without an OpenGL backend
 def test_eval_solo12_runs_the_mjx_rollout_and_writes_everything(tmp_path):
   """The online path end to end: real `doi train` on a tiny Solo12 dataset, then the jitted MJX Monte Carlo over
   ε × skills × episodes (+ the SMODICE expert), figures 2–4, per-skill videos and the tiled strip."""
