@@ -7,7 +7,8 @@ egl without a driver), so the backend is checked in a separate Python first (`do
 - MUJOCO_GL set and working: kept. Set but not rendering here: replaced by disabled, and the reason is reported.
 
 With rendering off, every test marked `@pytest.mark.render` (or asking for the `gl_backend` fixture) is skipped with
-a reason that says what to install; everything else runs. `pytest -rs` lists the skips.
+a reason that says what to install; everything else runs. `pytest -rs` lists the skips. DOI_TEST_REQUIRE_GL=1 (set by
+.ci/run, which installs OSMesa) turns "no backend" into an error instead, so CI cannot skip the rendering tests.
 """
 
 from __future__ import annotations
@@ -44,6 +45,11 @@ def _choose() -> tuple[str, str | None]:
 
 
 GL_BACKEND, NO_GL_REASON = _choose()
+
+
+def pytest_configure(config):
+  if NO_GL_REASON and os.environ.get("DOI_TEST_REQUIRE_GL", "") not in ("", "0"):
+    raise pytest.UsageError(f"DOI_TEST_REQUIRE_GL is set, but {NO_GL_REASON}")
 
 
 def pytest_report_header(config):
