@@ -114,3 +114,32 @@ def test_policy_actions_lie_in_the_unit_box(short_training):
   a = tr.policy.act(pol["actor"], pol["normalizer"], obs, skill, jax.random.PRNGKey(1))
   a_det = tr.policy.act(pol["actor"], pol["normalizer"], obs, skill)
   assert a.shape == (64, 12) and float(jnp.max(jnp.abs(a))) <= 1.0 and float(jnp.max(jnp.abs(a_det))) <= 1.0
+
+
+def test_resume_from_the_portable_checkpoint_alone(short_training, tmp_path):
+  # A run stopped at iteration 2 whose full resume state (with the env) stayed on another
+  # machine: the learners-only checkpoint continues it; the learners at the restart are the
+  # saved ones, and the run finishes with every mixture checkpoint.
+  import shutil
+  cfg, _, _ = short_training
+  env = trainer.make_env("fake", (1.0, 0.0, 0.0), 20)
+  out = tmp_path / "t"
+  with pytest.raises(KeyboardInterrupt):
+    trainer.train(env, cfg, out, progress=False, stop_after=2)
+  saved = trainer.Checkpoints(out)
+  step = saved.portable.latest_step()
+  saved.close()
+  assert step == 2
+  shutil.rmtree(out / "resume")
+  tr = trainer.Trainer(env, cfg)
+  abstract = jax.eval_shape(tr.init, jax.random.PRNGKey(0))
+  ck = trainer.Checkpoints(out)
+  restored = ck.restore_portable(tr, abstract, tr.shardings(abstract))
+  ck.close()
+  assert int(restored.iteration) == 2
+  at2 = trainer.load_policies(tr, out, [2])[0]
+  for a, b in zip(jax.tree.leaves(restored.params["actor"]), jax.tree.leaves(at2["actor"])):
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+  tr = trainer.train(env, cfg, out, progress=False)
+  assert (out / "done.json").exists()
+  assert len(trainer.load_policies(tr, out, cfg.checkpoint_iters)) == len(cfg.checkpoint_iters)

@@ -307,14 +307,23 @@ def policy_tree(state: TrainState):
   return {"actor": state.params["actor"], "normalizer": state.normalizer}
 
 
+def learner_tree(state: TrainState):
+  """Everything of a TrainState but the env state: a few MB, what `resume_portable/` keeps."""
+  return {"params": state.params, "opt_state": state.opt_state, "normalizer": state.normalizer, "sf": state.sf,
+          "lagrange": state.lagrange, "key": state.key, "iteration": state.iteration}
+
+
 class Checkpoints:
-  """training/policies/<iteration> (actor + normaliser, all kept: the dataset mixture) and
-  training/resume/<iteration> (the whole TrainState, only the latest kept)."""
+  """training/policies/<iteration> (actor + normaliser, all kept: the dataset mixture),
+  training/resume/<iteration> (the whole TrainState, only the latest kept) and
+  training/resume_portable/<iteration> (the learners without the env state — small enough to move
+  between machines; resuming from it restarts the envs from fresh resets)."""
 
   def __init__(self, root: Path):
     self.root = Path(root)
     self.policies = _manager(self.root / "policies", None)
     self.resume = _manager(self.root / "resume", 1)
+    self.portable = _manager(self.root / "resume_portable", 1)
 
   def save_policy(self, state: TrainState, step: int):
     import orbax.checkpoint as ocp
@@ -331,6 +340,22 @@ class Checkpoints:
       tree = {f"{i:05d}": x for i, x in enumerate(leaves) if x.size}
       self.resume.save(step, args=ocp.args.StandardSave(tree))
       self.resume.wait_until_finished()
+    if step not in self.portable.all_steps():
+      self.portable.save(step, args=ocp.args.StandardSave(jax.device_get(learner_tree(state))))
+      self.portable.wait_until_finished()
+
+  def restore_portable(self, trainer, abstract_state, shardings):
+    """The latest portable checkpoint with fresh env resets (keyed by the restored key and iteration), or None."""
+    import orbax.checkpoint as ocp
+    step = self.portable.latest_step()
+    if step is None:
+      return None
+    got = self.portable.restore(step, args=ocp.args.StandardRestore(learner_tree(abstract_state)))
+    env_key = jax.random.fold_in(jnp.asarray(got["key"]), int(got["iteration"]))
+    env = jax.jit(lambda k: init_env_carry(trainer.env, k, trainer.cfg.num_envs),
+                  out_shardings=shardings.env)(env_key)
+    state = TrainState(env=env, **got)
+    return jax.device_put(state, shardings)
 
   def restore_resume(self, abstract_state):
     import orbax.checkpoint as ocp
@@ -351,6 +376,7 @@ class Checkpoints:
   def close(self):
     self.policies.close()
     self.resume.close()
+    self.portable.close()
 
 
 # --- host loop -------------------------------------------------------------------------------------
@@ -400,6 +426,12 @@ def train(env, cfg: DominoConfig, out_dir, progress: bool = True, stop_after: in
   shard = trainer.shardings(abstract)
   state = ckpts.restore_resume(jax.tree.map(lambda a, s: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s),
                                             abstract, shard))
+  if state is None:
+    # Only the portable checkpoint came along (another machine): same learners, new env resets.
+    state = ckpts.restore_portable(trainer, abstract, shard)
+    if state is not None:
+      print(f"domino: resuming from {out / 'resume_portable'} at iteration {int(state.iteration)} "
+            "(learners only: the envs restart from fresh resets)", flush=True)
   if state is None:
     state = trainer.init_sharded(key)
   it = int(state.iteration)
