@@ -115,7 +115,8 @@ def _open(path: str | os.PathLike, what: str):
 
 
 def _read(f, path: str, key: str, rank: int | None, kind: str) -> np.ndarray:
-  """Reads one dataset, checking rank and dtype kind ('f' float, 'b' boolean-like, 'any')."""
+  """Reads one dataset, checking rank and dtype kind: 'f' floating point (the format's float32: integers are
+  refused), 'num' any number (stored as float32), 'b' boolean-like (bool or 0/1), 'any'."""
   import h5py
   if key not in f:
     raise UserError(f"{path}: missing key {key!r}")
@@ -126,9 +127,10 @@ def _read(f, path: str, key: str, rank: int | None, kind: str) -> np.ndarray:
   arr = np.asarray(arr)
   if rank is not None and arr.ndim != rank:
     raise UserError(f"{path}: {key!r} has rank {arr.ndim} (shape {arr.shape}), expected rank {rank}")
-  if kind == "f":
-    if arr.dtype.kind not in "fiu":
-      raise UserError(f"{path}: {key!r} has dtype {arr.dtype}, expected floating point")
+  if kind in ("f", "num"):
+    if arr.dtype.kind not in ("f" if kind == "f" else "fiu"):
+      raise UserError(f"{path}: {key!r} has dtype {arr.dtype}, expected " + (
+          "floating point (the format stores float32)" if kind == "f" else "numbers"))
     arr = arr.astype(np.float32, copy=False)
     if not np.all(np.isfinite(arr)):
       bad = np.argwhere(~np.isfinite(arr))[0]
@@ -192,7 +194,7 @@ def load_offline(path: str | os.PathLike) -> OfflineData:
     next_obs = _read(f, path, "next_observations", 2, "f")
     terminals = _read(f, path, "terminals", 1, "b")
     timeouts = _read(f, path, "timeouts", 1, "b")
-    rewards = _read(f, path, "rewards", 1, "f") if "rewards" in f else None
+    rewards = _read(f, path, "rewards", 1, "num") if "rewards" in f else None  # unused by DOI: numbers will do
     for key, arr in (("actions", actions), ("next_observations", next_obs), ("terminals", terminals),
                      ("timeouts", timeouts), ("rewards", rewards)):
       if arr is not None and arr.shape[0] != n:
@@ -237,6 +239,8 @@ def load_expert(path: str | os.PathLike, offline: OfflineData) -> ExpertData:
 def load_pair(data_dir: str | os.PathLike) -> tuple[OfflineData, ExpertData]:
   """Loads DIR/offline.hdf5 and DIR/expert.hdf5."""
   d = Path(data_dir)
+  if d.exists() and not d.is_dir():
+    raise UserError(f"data folder {str(d)!r} is a file, not a folder (expected offline.hdf5 and expert.hdf5 in it)")
   if not d.is_dir():
     raise UserError(f"data folder {str(d)!r} does not exist (expected offline.hdf5 and expert.hdf5 in it)")
   offline = load_offline(d / "offline.hdf5")

@@ -98,6 +98,9 @@ def parse(argv: list[str]) -> EvalConfig:
     raise UserError(f"--episodes must be at least 1, got {cfg.episodes}")
   if cfg.video_format not in ("mp4", "gif"):
     raise UserError(f"--video-format must be mp4 or gif, got {cfg.video_format!r}")
+  if cfg.out:  # here, not after the whole simulation, when the first figure is written
+    from doi_jax.train import check_out_folder
+    check_out_folder(cfg.out, "--out")
   return cfg
 
 

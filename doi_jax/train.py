@@ -5,8 +5,11 @@
 
 The ε (or fixed-σ) sweep trains as one program (jax.vmap). RUN/ holds config.json,
 precompute.json, metrics.jsonl (one record per outer step), tb/ (TensorBoard), checkpoints/
-(orbax; the observation statistics are part of it) and, at the end, ratios.npz. Running the
-same command again resumes from the last checkpoint; a different config in RUN is refused.
+(orbax; the observation statistics are part of it) and, at the end, ratios.npz. Every option and
+the dataset are checked, and the pre-compute (classifier, V_E, π_E) runs, before anything is
+written. Running the same command again resumes from the last checkpoint; once RUN holds a
+checkpoint, a different config is refused (a RUN with config.json but no checkpoint holds no
+finished step: it starts afresh and its config.json is overwritten).
 
 Multi-host: set JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES and JAX_PROCESS_ID (or run under a
 launcher that jax.distributed.initialize() auto-detects, e.g. SLURM, and set DOI_DISTRIBUTED=1)
@@ -90,6 +93,7 @@ def main(argv: list[str] | None = None) -> int:
   if not out:
     raise UserError("--out RUN is required (the run folder)")
   cfg.validate()
+  check_out_folder(out)  # before the dataset is read: a path through a file fails at once
   maybe_initialize_distributed()
   from doi_jax.dataset import load_pair
   offline, expert = load_pair(data_dir)
@@ -103,18 +107,43 @@ def run_record(cfg: DOIConfig, offline, config_name: str | None, data_dir: str |
           "format_version": 1}
 
 
+def check_out_folder(path: str | os.PathLike, option: str = "--out") -> Path:
+  """`path` as a Path; UserError unless it is a folder or can be made one (no part of it is a file).
+
+  Reads only: nothing is created.
+  """
+  p = Path(path)
+  for part in (p, *p.parents):
+    if os.path.lexists(part):
+      if not part.is_dir():
+        what = "a file" if part.exists() else "a broken link"
+        if part == p:
+          raise UserError(f"{option} {str(p)!r} is {what}, not a folder")
+        raise UserError(f"{option} {str(p)!r}: {str(part)!r} is {what}, not a folder")
+      break
+  return p
+
+
 def check_run_dir(run_dir: Path, record: dict) -> bool:
-  """True if RUN already holds this run (resume); UserError if it holds another one."""
+  """True if RUN already holds this run (resume); UserError if it holds another one.
+
+  A run "holds" the folder once it has a finished checkpoint. A folder with a config.json but no
+  checkpoint (a run stopped or refused before its first step was saved) starts afresh: its
+  config.json is overwritten.
+  """
+  check_out_folder(run_dir)
   cfg_path = run_dir / "config.json"
-  if run_dir.exists() and not run_dir.is_dir():
-    raise UserError(f"--out {str(run_dir)!r} exists and is not a folder")
-  if not cfg_path.exists():
-    if run_dir.exists() and (run_dir / "checkpoints").exists():
-      raise UserError(f"--out {str(run_dir)!r} has checkpoints/ but no config.json; use a fresh folder")
+  if os.path.lexists(cfg_path) and not cfg_path.is_file():
+    raise UserError(f"{cfg_path}: not a file; use a fresh --out folder")
+  if _latest_checkpoint(run_dir / "checkpoints") is None:
     return False
+  if not cfg_path.exists():
+    raise UserError(f"--out {str(run_dir)!r} has checkpoints but no config.json; use a fresh folder")
   try:
     old = json.loads(cfg_path.read_text())
-  except (OSError, json.JSONDecodeError) as e:
+    if not isinstance(old, dict):
+      raise ValueError("not a JSON object")
+  except (OSError, ValueError) as e:
     raise UserError(f"{cfg_path}: unreadable ({e}); use a fresh --out folder") from None
   diffs = _diff({"config": record["config"], "dataset": record["dataset"]},
                 {"config": old.get("config"), "dataset": old.get("dataset")})
@@ -125,14 +154,26 @@ def check_run_dir(run_dir: Path, record: dict) -> bool:
 
 
 class _Checkpoints:
-  """orbax CheckpointManager over RUN/checkpoints (synchronous: a returned save is on disk)."""
+  """orbax CheckpointManager over RUN/checkpoints (synchronous: a returned save is on disk).
 
-  def __init__(self, path: Path, keep: int):
+  read_only: for looking and restoring; creates and changes nothing (the folder must exist).
+  """
+
+  def __init__(self, path: Path, keep: int, read_only: bool = False):
+    import logging
     import orbax.checkpoint as ocp
     self.ocp = ocp
-    self.mngr = ocp.CheckpointManager(
-        path.resolve(), options=ocp.CheckpointManagerOptions(
-            max_to_keep=keep, enable_async_checkpointing=False, create=True))
+    absl = logging.getLogger("absl")  # read_only makes orbax log two warnings that mean nothing here
+    level = absl.level
+    absl.setLevel(max(level, logging.ERROR) if read_only else level)
+    try:
+      if read_only:
+        options = ocp.CheckpointManagerOptions(read_only=True, create=False)
+      else:
+        options = ocp.CheckpointManagerOptions(max_to_keep=keep, enable_async_checkpointing=False, create=True)
+      self.mngr = ocp.CheckpointManager(path.resolve(), options=options)
+    finally:
+      absl.setLevel(level)
 
   def latest(self) -> int | None:
     return self.mngr.latest_step()
@@ -146,6 +187,19 @@ class _Checkpoints:
 
   def close(self) -> None:
     self.mngr.close()
+
+
+def _latest_checkpoint(path: Path) -> int | None:
+  """The last finished step saved in `path` (RUN/checkpoints), None if there is none. Reads only."""
+  if not os.path.lexists(path):
+    return None
+  if not path.is_dir():
+    raise UserError(f"{path}: not a folder; use a fresh --out folder")
+  ckpt = _Checkpoints(path, 1, read_only=True)
+  try:
+    return ckpt.latest()
+  finally:
+    ckpt.close()
 
 
 def _to_host(tree: Any) -> Any:
@@ -182,6 +236,20 @@ def _first_nonfinite(metrics: dict[str, np.ndarray], step_axis: int) -> tuple[in
   return best
 
 
+_PRECOMPUTE_ORDER = ("classifier", "expert_value", "expert_policy")
+
+
+def _first_nonfinite_precompute(metrics: dict[str, np.ndarray]) -> tuple[int, str] | None:
+  """(step, key) of the first non-finite pre-compute metric, taking the stages in the order they ran
+  (a NaN in V_E makes every step of the η_E-weighted BC after it NaN: the value net is named)."""
+  rank = lambda k: _PRECOMPUTE_ORDER.index(k.split("/")[0]) if k.split("/")[0] in _PRECOMPUTE_ORDER else 99
+  for r in sorted({rank(k) for k in metrics}):
+    bad = _first_nonfinite({k: v for k, v in metrics.items() if rank(k) == r}, 0)
+    if bad:
+      return bad
+  return None
+
+
 def fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name: str | None = None,
         data_dir: str | None = None, num_devices: int | None = None,
         stop_after: int | None = None, progress: bool = True) -> dict:
@@ -195,6 +263,9 @@ def fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name: str | No
   from doi_jax.doi.trainer import Normalizer, get_trainer, make_mesh, put_data, stack
 
   cfg.validate()
+  if cfg.batch_size > offline.num_rows:
+    raise UserError(f"--batch-size {cfg.batch_size}: larger than the dataset ({offline.num_rows} rows in "
+                    f"{offline.path})")
   record = run_record(cfg, offline, config_name, data_dir)
   resume = check_run_dir(run_dir, record)
   eps, fsig = cfg.sweep()
@@ -206,12 +277,6 @@ def fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name: str | No
   data = put_data(offline, expert, offline.projection, norm, mesh)
   tr = get_trainer(cfg, offline.obs_dim, offline.act_dim, len(offline.projection), offline.num_rows, mesh)
   is_main = jax.process_index() == 0
-
-  # Everything is validated: from here on, outputs are written.
-  run_dir.mkdir(parents=True, exist_ok=True)
-  if not resume and is_main:
-    write_json(run_dir / "config.json", record)
-  ckpt = _Checkpoints(run_dir / "checkpoints", cfg.keep_checkpoints)
   seed_key = jax.random.PRNGKey(cfg.seed)
   pre_key, init_key, run_key = (jax.random.fold_in(seed_key, i) for i in range(3))
 
@@ -219,9 +284,10 @@ def fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name: str | No
     return {"expert": tr.init_expert(pre_key), "doi": stack(tr.init_doi(init_key), num_e),
             "outer_step": jnp.int32(0), "obs_mean": jnp.asarray(norm.mean), "obs_std": jnp.asarray(norm.std)}
 
-  latest = ckpt.latest()
   t0 = time.time()
-  if latest is not None:
+  if resume:
+    ckpt = _Checkpoints(run_dir / "checkpoints", cfg.keep_checkpoints)
+    latest = ckpt.latest()
     tree = ckpt.restore(latest, target())
     expert_state, states, step = tree["expert"], tree["doi"], int(tree["outer_step"])
     log_eta_e = tr.expert_log_ratios_jit(expert_state, data)
@@ -229,16 +295,26 @@ def fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name: str | No
   else:
     expert_state, pre_metrics, log_eta_e = tr.precompute_jit(pre_key, data)
     pre_metrics = _to_host(pre_metrics)
-    bad = _first_nonfinite(pre_metrics, 0)
+    bad = _first_nonfinite_precompute(pre_metrics)
     if bad:
       raise UserError(f"training diverged: non-finite {bad[1]} at pre-compute step {bad[0]}; "
-                      f"nothing was checkpointed (try smaller learning rates)")
+                      f"nothing was written (try smaller learning rates)")
     states, step = stack(tr.init_doi(init_key), num_e), 0
+    # Everything is validated and the pre-compute went well: from here on, outputs are written. A
+    # folder without a checkpoint starts afresh: what an earlier attempt logged there goes.
+    try:
+      run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+      raise UserError(f"--out {str(run_dir)!r}: cannot create the folder ({e.strerror or e})") from None
     if is_main:
+      for stale in ("metrics.jsonl", "ratios.npz"):
+        (run_dir / stale).unlink(missing_ok=True)
+      write_json(run_dir / "config.json", record)
       write_json(run_dir / "precompute.json", {
           "seconds": time.time() - t0,
           **{k: {"first": float(v[0]), "last": float(v[-1]),
                  "last_10pct_mean": float(v[-max(1, len(v) // 10):].mean())} for k, v in pre_metrics.items()}})
+    ckpt = _Checkpoints(run_dir / "checkpoints", cfg.keep_checkpoints)
     ckpt.save(0, {"expert": expert_state, "doi": states, "outer_step": jnp.int32(0),
                   "obs_mean": jnp.asarray(norm.mean), "obs_std": jnp.asarray(norm.std)})
 
@@ -361,15 +437,20 @@ def load_run(run_dir: str | os.PathLike) -> TrainedRun:
 
   run_dir = Path(run_dir)
   cfg_path = run_dir / "config.json"
-  if not cfg_path.exists():
+  if not cfg_path.is_file():
     raise UserError(f"{cfg_path}: missing; is {str(run_dir)!r} a `doi train` run folder?")
-  record = json.loads(cfg_path.read_text())
-  cfg = configs.from_dict(DOIConfig, record["config"])
-  ds = record["dataset"]
-  ckpt = _Checkpoints(run_dir / "checkpoints", cfg.keep_checkpoints)
-  latest = ckpt.latest()
-  if latest is None:
+  try:
+    record = json.loads(cfg_path.read_text())
+    cfg = configs.from_dict(DOIConfig, record["config"])
+    ds = record["dataset"]
+    for key in ("obs_dim", "act_dim", "num_rows", "projection"):
+      ds[key]  # noqa: B018 - KeyError (reported below) if the record lacks it
+  except (OSError, ValueError, KeyError, TypeError) as e:
+    raise UserError(f"{cfg_path}: unreadable ({type(e).__name__}: {e})") from None
+  if _latest_checkpoint(run_dir / "checkpoints") is None:
     raise UserError(f"{run_dir / 'checkpoints'}: no checkpoint yet; run `doi train` first")
+  ckpt = _Checkpoints(run_dir / "checkpoints", cfg.keep_checkpoints, read_only=True)
+  latest = ckpt.latest()
   eps, fs = cfg.sweep()
   tr = Trainer(dataclasses.replace(cfg, batch_size=1), ds["obs_dim"], ds["act_dim"],
                len(ds["projection"]), ds["num_rows"], make_mesh(1))

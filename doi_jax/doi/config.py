@@ -106,25 +106,48 @@ class DOIConfig:
 
   def validate(self) -> None:
     """Raises UserError naming the first bad field."""
+    def opt(name: str) -> str:
+      return "--" + name.replace("_", "-")
+
+    def finite(name: str, low: float, *, strict: bool) -> None:
+      v = getattr(self, name)
+      if not (math.isfinite(v) and (v > low if strict else v >= low)):
+        raise UserError(f"{opt(name)} {v}: must be a finite number {'>' if strict else '>='} {low:g}")
+
     if self.num_skills < 2:
       raise UserError(f"--num-skills {self.num_skills}: DOI needs at least 2 skills")
     if not self.epsilon and not self.fixed_sigma and self.variant == "doi":
       raise UserError("--epsilon: give at least one value")
     for e in self.epsilon:
-      if not e >= 0:
-        raise UserError(f"--epsilon {e}: the KL budget ε must be >= 0")
+      if not (e >= 0 and math.isfinite(e)):
+        raise UserError(f"--epsilon {e}: the KL budget ε must be a finite number >= 0")
     for s in self.fixed_sigma:
       if not 0.0 <= s <= 1.0:
         raise UserError(f"--fixed-sigma {s}: σ(μ) must lie in [0, 1]")
     for name in ("batch_size", "outer_steps", "grad_steps", "checkpoint_every", "disdain_members",
                  "eval_chunk", "ratio_rows", "keep_checkpoints"):
       if getattr(self, name) < 1:
-        raise UserError(f"--{name.replace('_', '-')} {getattr(self, name)}: must be >= 1")
+        raise UserError(f"{opt(name)} {getattr(self, name)}: must be >= 1")
     for name in ("classifier_steps", "expert_value_steps", "expert_policy_steps"):
       if getattr(self, name) < 1:
-        raise UserError(f"--{name.replace('_', '-')} {getattr(self, name)}: must be >= 1")
-    if not (self.expert_reward_scale > 0 and math.isfinite(self.expert_reward_scale)):
-      raise UserError(f"--expert-reward-scale {self.expert_reward_scale}: must be a finite number > 0")
+        raise UserError(f"{opt(name)} {getattr(self, name)}: must be >= 1")
+    for f in dataclasses.fields(self):
+      if f.name.endswith("_hidden"):
+        sizes = getattr(self, f.name)
+        if any(h < 1 for h in sizes):
+          raise UserError(f"{opt(f.name)} {' '.join(map(str, sizes))}: every hidden size must be >= 1 "
+                          f"(`{opt(f.name)}` with no sizes is a single linear layer)")
+    for f in dataclasses.fields(self):
+      if f.name.endswith("_lr"):
+        finite(f.name, 0.0, strict=True)
+    for name in ("expert_reward_scale", "log_ratio_clip", "mu_clip"):
+      finite(name, 0.0, strict=True)
+    for name in ("gp_weight", "disdain_scale", "disc_reward_scale"):
+      finite(name, 0.0, strict=False)
+    if not math.isfinite(self.mu_init):
+      raise UserError(f"--mu-init {self.mu_init}: must be a finite number")
+    if not 0.0 <= self.gp_warmup <= 1.0:
+      raise UserError(f"--gp-warmup {self.gp_warmup}: the share of --classifier-steps must lie in [0, 1]")
     if not 0.0 < self.gamma < 1.0:
       raise UserError(f"--gamma {self.gamma}: must lie in (0, 1)")
 
