@@ -369,8 +369,9 @@ def data_expert_return(offline) -> dict | None:
 def make_rollout(env, act_fn: Callable, num_policies: int, episodes: int, num_steps: int, gamma: float):
   """One jitted `key -> summaries` that runs `num_policies × episodes` episodes of `num_steps` in one `lax.scan`.
 
-  `act_fn(obs [P·B, D]) -> actions [P·B, A]` acts for every env at once, rows grouped by policy (policy p owns rows
-  p·B … p·B + B − 1). The env has no auto-reset: an episode
+  `act_fn(obs [P·B, D], key) -> actions [P·B, A]` acts for every env at once, rows grouped by policy (policy p owns
+  rows p·B … p·B + B − 1); `key` is a fresh PRNG key each step (for sampled actions). The env has no auto-reset: an
+  episode
   that is done is frozen (its state stops changing), and every statistic is masked by `alive` from then on.
   Returns per-episode arrays `[P, B, ...]`: return, length, vel_err, base_height, fell, success, psi `[P, B, F]`,
   and qpos `[P, T, nq]` of episode 0 of each policy (for the videos).
@@ -382,10 +383,11 @@ def make_rollout(env, act_fn: Callable, num_policies: int, episodes: int, num_st
 
   def rollout(key):
     keys = jax.random.split(key, p_count * b_count)
+    k_act = jax.random.fold_in(key, 1)
     state = jax.vmap(env.reset)(keys)
 
-    def step(state, _):
-      action = act_fn(state.obs)
+    def step(state, k):
+      action = act_fn(state.obs, k)
       nxt = jax.vmap(env.step)(state, action)
       finished = state.done > 0
       # Freeze finished episodes: the env keeps stepping a fallen robot (no auto-reset), which could go non-finite.
@@ -403,7 +405,7 @@ def make_rollout(env, act_fn: Callable, num_policies: int, episodes: int, num_st
       }
       return nxt, rec
 
-    _, tr = jax.lax.scan(step, state, None, length=num_steps)
+    _, tr = jax.lax.scan(step, state, jax.random.split(k_act, num_steps))
     alive = metrics.alive_mask(tr["done"])  # [T, PB]
     out = {
         "return": jnp.sum(alive * tr["reward"], axis=0),
@@ -434,7 +436,8 @@ def policy_table(trained, episodes: int) -> tuple[Callable, int]:
   p_count = e_count * z_count + 1
   skills = jnp.broadcast_to(jnp.arange(z_count)[:, None], (z_count, b))
 
-  def act(obs):
+  def act(obs, key=None):
+    del key  # deterministic
     o = obs.reshape((p_count, b) + obs.shape[1:])
     doi = o[:-1].reshape((e_count, z_count, b) + obs.shape[1:])
     a_doi = jax.vmap(lambda oe, e: trained.policy_apply(oe, e, skills))(doi, jnp.arange(e_count))
