@@ -1069,8 +1069,10 @@ def main(argv: list[str] | None = None) -> int:
       videos = make_videos(main_res, cfg, out_dir / "videos")
       _log(f"{len(videos)} videos in {time.time() - t0:.1f} s")
     except Exception as e:  # a missing GL backend must not cost the numbers: report it and write the rest
-      msg = (f"videos failed ({type(e).__name__}: {e}); MUJOCO_GL={os.environ.get('MUJOCO_GL')} — for videos "
-             "install libosmesa6 (software rendering) or use MUJOCO_GL=egl on a GPU; --no-video skips them")
+      hint = ("" if any(k in str(e) for k in ("OpenGL", "imageio-ffmpeg"))  # those errors say what to install
+              else "for videos install libosmesa6 or use MUJOCO_GL=egl on a GPU; ")
+      msg = (f"videos failed ({type(e).__name__}: {e}); MUJOCO_GL={os.environ.get('MUJOCO_GL')} — {hint}"
+             "--no-video skips them")
       _log(msg)
       main_res.summary["notes"].append(msg)
 
