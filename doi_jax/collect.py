@@ -75,6 +75,42 @@ def plan(cfg) -> dict[str, np.ndarray]:
   return {"offline": np.asarray(rows, np.int64).reshape(-1, 3), "expert": np.asarray(expert, np.int64).reshape(-1, 3)}
 
 
+SHIPPED_DIR = Path(__file__).resolve().parent / "checkpoints"
+
+
+def shipped_sets() -> list[str]:
+  """Names of the DOMINO checkpoint sets shipped with the package (doi_jax/checkpoints/<name>/)."""
+  return sorted(p.name for p in SHIPPED_DIR.iterdir() if (p / "done.json").is_file()) if SHIPPED_DIR.is_dir() else []
+
+
+def resolve_checkpoints(spec: str) -> Path:
+  """The DOMINO training folder named by `domino_checkpoints`: a shipped set's name or a path."""
+  shipped = SHIPPED_DIR / spec
+  if "/" not in spec and (shipped / "done.json").is_file():
+    return shipped
+  path = Path(spec).expanduser()
+  if not path.is_dir():
+    raise UserError(f"domino_checkpoints {spec!r}: neither a shipped set (known: {', '.join(shipped_sets()) or 'none'})"
+                    " nor a folder")
+  if not (path / "done.json").is_file():
+    raise UserError(f"domino_checkpoints {spec!r}: {path / 'done.json'} missing — not a finished DOMINO training "
+                    "folder (the training/ folder of a `doi collect` output)")
+  return path
+
+
+def check_checkpoints(cfg) -> Path | None:
+  """With `domino_checkpoints`: the folder, after checking that it holds every checkpoint of the mixture."""
+  if not cfg.domino_checkpoints:
+    return None
+  src = resolve_checkpoints(cfg.domino_checkpoints)
+  have = {int(p.name) for p in (src / "policies").iterdir() if p.name.isdigit()} if (src / "policies").is_dir() else set()
+  missing = [i for i in cfg.domino.checkpoint_iters if i not in have]
+  if missing:
+    raise UserError(f"domino_checkpoints {cfg.domino_checkpoints!r}: {src / 'policies'} lacks iterations {missing} "
+                    f"of domino.checkpoint_iters (it has {sorted(have)})")
+  return src
+
+
 def validate_config(cfg) -> None:
   d = cfg.domino
   if len(cfg.mixture) != len(d.checkpoint_iters):
@@ -263,13 +299,28 @@ def collect(cfg, out, force: bool = False, progress: bool = True, *, stop_traini
   Returns a summary dict (rows, seconds).
   """
   validate_config(cfg)
-  out = Path(out)
-  prepare_out(out, cfg, force)
+  src = check_checkpoints(cfg)
   t0 = time.time()
   import jax
   from doi_jax.domino import trainer as domino
 
   env = domino.make_env(cfg.env, cfg.command, cfg.episode_length)
+  if src is not None:  # the folder's networks must be the config's: loaded before anything is written
+    try:
+      domino.load_policies(domino.Trainer(env, cfg.domino), src, cfg.domino.checkpoint_iters)
+    except ValueError as e:
+      raise UserError(f"domino_checkpoints {cfg.domino_checkpoints!r}: its networks do not match this config's "
+                      f"domino.* fields (hidden_sizes, num_skills, activation): {str(e).splitlines()[0][:160]}")
+  out = Path(out)
+  prepare_out(out, cfg, force)
+  if src is not None and not (out / "training" / "done.json").exists():
+    # A finished training folder (the policies only), copied under a temporary name and renamed:
+    # `domino.train` below finds it done.
+    tmp = out / ".training.copy.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(src, tmp, ignore=shutil.ignore_patterns("resume", "resume_portable", "tb"))
+    shutil.rmtree(out / "training", ignore_errors=True)
+    os.replace(tmp, out / "training")
   tr = domino.train(env, cfg.domino, out / "training", progress=progress, stop_after=stop_training_after)
   t_train = time.time() - t0
   specs = plan(cfg)

@@ -116,8 +116,42 @@ def test_finished_collection_is_reused(collection):
   assert (out / "offline.hdf5").stat().st_mtime_ns == before
 
 
+def test_collection_from_finished_checkpoints_equals_training_there(collection, tmp_path):
+  # `domino_checkpoints` draws the episodes from a finished training folder: the files are the
+  # ones a collection that trained those checkpoints itself wrote (same seed, same policies).
+  ref = collection[0]
+  cfg = dataclasses.replace(CFG, domino_checkpoints=str(ref / "training"))
+  summary = collect.collect(cfg, tmp_path / "d", progress=False)
+  assert summary["rows"] == collection[1]["rows"]
+  for name in collect.DATA_FILES:
+    with h5py.File(ref / name) as a, h5py.File(tmp_path / "d" / name) as b:
+      for key in ("observations", "actions", "rewards", "infos/checkpoint", "infos/skill"):
+        np.testing.assert_array_equal(a[key][()], b[key][()])
+  assert not (tmp_path / "d" / "training" / "resume").exists() or not any((tmp_path / "d" / "training" / "resume").iterdir())
+
+
+def test_checkpoint_folder_bad_input(collection, tmp_path):
+  with pytest.raises(UserError, match="neither a shipped set.*nor a folder"):
+    collect.collect(dataclasses.replace(CFG, domino_checkpoints=str(tmp_path / "nope")), tmp_path / "a", progress=False)
+  assert not (tmp_path / "a").exists()
+  unfinished = tmp_path / "unfinished"
+  unfinished.mkdir()
+  with pytest.raises(UserError, match="done.json missing"):
+    collect.collect(dataclasses.replace(CFG, domino_checkpoints=str(unfinished)), tmp_path / "b", progress=False)
+  bad_iters = dataclasses.replace(CFG, domino_checkpoints=str(collection[0] / "training"),
+                                  domino=dataclasses.replace(CFG.domino, checkpoint_iters=(0, 1, 2, 3, 4, 7),
+                                                             num_iterations=7))
+  with pytest.raises(UserError, match=r"lacks iterations \[7\]"):
+    collect.collect(bad_iters, tmp_path / "c", progress=False)
+  other_net = dataclasses.replace(CFG, domino_checkpoints=str(collection[0] / "training"),
+                                  domino=dataclasses.replace(CFG.domino, hidden_sizes=(8, 8)))
+  with pytest.raises(UserError, match="networks do not match"):
+    collect.collect(other_net, tmp_path / "e", progress=False)
+  assert not any((tmp_path / n).exists() for n in "bce")
+
+
 def test_bad_input_messages(tmp_path, collection):
-  with pytest.raises(UserError, match="unknown config 'nope'.*known: default"):
+  with pytest.raises(UserError, match="unknown config .nope.*known:.*default"):
     collect.main(["--config", "nope", "--out", str(tmp_path / "x")])
   with pytest.raises(UserError, match="--out DIR is required"):
     collect.main(["--config", "smoke"])

@@ -104,7 +104,12 @@ class CollectConfig:
   episode_length: int = 250
   """Steps per episode (a time-out ends it)."""
   domino: DominoConfig = DominoConfig()
-  """Trainer hyper-parameters."""
+  """Trainer hyper-parameters (with `domino_checkpoints`, only the network shapes and checkpoint_iters are used)."""
+  domino_checkpoints: str = ""
+  """Draw the episodes from a finished DOMINO training folder instead of training one: the name of a set shipped
+  with the package (under doi_jax/checkpoints/) or the path of the `training/` folder of an earlier `doi collect`
+  (policies/<iteration>/, done.json), e.g. to re-collect a dataset of another size or seed in seconds. '' trains
+  DOMINO here."""
   offline_episodes: int = 4000
   """Rows of offline.hdf5 = offline_episodes × episode_length (1/160 of them expert rows)."""
   expert_episodes: int = 4000
@@ -120,8 +125,9 @@ class CollectConfig:
 
 
 def _default() -> CollectConfig:
-  # 2 CPU cores, ≤ 10 min incl. compile (~2 min of it): 128 envs × 24 steps × 50 iterations ≈
-  # 154k env steps; checkpoints at the paper's iterations scaled by 50/2000; 40k offline rows.
+  # DOMINO trained on 2 CPU cores, ≤ 10 min incl. compile (~2 min of it): 128 envs × 24 steps ×
+  # 50 iterations ≈ 154k env steps; checkpoints at the paper's iterations scaled by 50/2000; 40k
+  # offline rows. A pipeline check: 50 iterations cannot teach the robot to walk.
   return CollectConfig(
       domino=DominoConfig(
           num_envs=128, unroll_length=24, num_iterations=50, hidden_sizes=(128, 128),
