@@ -66,6 +66,12 @@ class DOIConfig:
   gradient penalty bounds the logit's range to a few nats, and η_E moves its mass onto a small
   expert share only for a wide range (experiments/expert_ratio_study.py: on 1/160 expert rows,
   an oracle R = g·is_expert puts 2 / 8 / 29 / 67 % of η's mass there for g = 2 / 4 / 6 / 8)."""
+  expert_reward_gap: float = 0.0
+  """If > 0: κ of R_E = κ · logit is set so that R_E on the expert's states exceeds R_E on D_O's episode starts by
+  this many nats (κ = gap / (E_{D_E}[logit] − E_{s0}[logit]), logged as expert_reward/kappa); replaces
+  expert_reward_scale. Every episode of D_O starts from a rest state that all behaviours share; at the KL optimum the
+  expert's policy leaves it with a probability that rises with this gap (0.4 / 7 / 80 / 97 % for 1 / 4 / 8 / 10
+  nats on a two-state model with 250-step episodes and 13 % walking episodes, docs/why_policies_walk.md). 0 = off."""
   gp_warmup: float = 0.1
   """Share of classifier_steps over which λ_gp ramps up from 0 (lets BCE fix the logit's sign first)."""
   disdain_members: int = 8
@@ -142,7 +148,7 @@ class DOIConfig:
         finite(f.name, 0.0, strict=True)
     for name in ("expert_reward_scale", "log_ratio_clip", "mu_clip"):
       finite(name, 0.0, strict=True)
-    for name in ("gp_weight", "disdain_scale", "disc_reward_scale"):
+    for name in ("gp_weight", "disdain_scale", "disc_reward_scale", "expert_reward_gap"):
       finite(name, 0.0, strict=False)
     if not math.isfinite(self.mu_init):
       raise UserError(f"--mu-init {self.mu_init}: must be a finite number")

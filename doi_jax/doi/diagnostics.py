@@ -61,3 +61,31 @@ def expert_row_ceiling(proj_offline: np.ndarray, is_expert: np.ndarray, proj_exp
     q = q[np.random.default_rng(seed).choice(len(q), max_queries, replace=False)]
   _, idx = cKDTree(np.asarray(proj_offline, np.float64)).query(q, k=min(k, len(is_expert)), workers=-1)
   return float(is_expert[idx.reshape(len(q), -1)].mean())
+
+
+def start_state_credit(gap: float, walk_share: float = 0.13, episode_length: int = 250, episodes: int = 400,
+                       gamma: float = 0.99) -> dict:
+  """The KL-regularised optimum on a two-state model of a shared start state.
+
+  Every episode starts at rest R; a share `walk_share` of the episodes go R → W at t = 0 and walk (W → W), the
+  others stay at R for all `episode_length` steps. Reward −gap/2 at R, +gap/2 at W. Solves
+  d* = argmax E_d[R] − KL(d ‖ d_O) under the Bellman flow constraints (primal, SLSQP) and returns
+  {"go_share": π*(go | R) = d*(R, go) / d*(R), "walk_mass": d*(W), "ratios": d*/d_O for (stay, go, walk)}.
+  The policy that η-weighted BC fits at R is π*(· | R): a deterministic policy walks off only when go_share > ½.
+  """
+  from scipy.optimize import minimize
+  n_walk = int(round(walk_share * episodes))
+  c = np.array([(episodes - n_walk) * episode_length, n_walk, n_walk * (episode_length - 1)], np.float64)
+  d_o = c / c.sum()
+  r = np.array([-gap / 2, -gap / 2, gap / 2])
+  a_eq = np.array([[1.0 - gamma, 1.0, 0.0], [0.0, -gamma, 1.0 - gamma]])  # outflow − γ·inflow of R and W
+  b_eq = np.array([1.0 - gamma, 0.0])
+  f = lambda d: (-(d @ r - np.sum(d * np.log(d / d_o))), -(r - np.log(d / d_o) - 1.0))
+  res = minimize(f, d_o.copy(), jac=True, method="SLSQP", bounds=[(1e-15, 1.0)] * 3,
+                 constraints=[{"type": "eq", "fun": lambda d: a_eq @ d - b_eq, "jac": lambda d: a_eq}],
+                 options={"ftol": 1e-15, "maxiter": 5000})
+  if not res.success:
+    raise RuntimeError(f"start_state_credit(gap={gap}): {res.message}")
+  d = res.x
+  return {"go_share": float(d[1] / (d[0] + d[1])), "walk_mass": float(d[2]), "ratios": (d / d_o).tolist(),
+          "row_counts": c.tolist()}
