@@ -141,12 +141,10 @@ def rate_ci95(successes, n: int | None = None) -> dict:
     k = float(successes)
   if n == 0:
     return {"mean": float("nan"), "ci95": [float("nan"), float("nan")], "n": 0}
-  p, z = k / n, 1.959963984540054
-  denom = 1 + z * z / n
-  centre = (p + z * z / (2 * n)) / denom
-  half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-  # min/max: at p = 0 or 1 the Wilson end equals p up to rounding.
-  return {"mean": p, "ci95": [float(max(0.0, min(p, centre - half))), float(min(1.0, max(p, centre + half)))], "n": n}
+  if not k.is_integer() or not 0 <= k <= n:
+    raise ValueError(f"rate_ci95 expects 0/1 samples or a count in [0, n]; got {k} out of {n}")
+  ci = stats.binomtest(int(k), n).proportion_ci(confidence_level=0.95, method="wilson")
+  return {"mean": k / n, "ci95": [float(ci.low), float(ci.high)], "n": n}
 
 
 def bootstrap_ci95(stat: Callable[[np.ndarray], float], samples, n_boot: int = 200, seed: int = 0) -> dict:

@@ -5,6 +5,7 @@ Monte Carlo path)."""
 from __future__ import annotations
 
 # MUJOCO_GL: tests/conftest.py picks a working backend (or disabled) before anything imports mujoco.
+import dataclasses
 import json
 import shutil
 from pathlib import Path
@@ -93,6 +94,22 @@ def test_confidence_intervals():
     assert 0.0 <= r["ci95"][0] <= r["mean"] <= r["ci95"][1] <= 1.0 and r["mean"] == k / 10
   b = metrics.bootstrap_ci95(metrics.mean_pairwise_l2, np.random.default_rng(1).normal(size=(3, 20, 4)), 50)
   assert b["ci95"][0] <= b["value"] <= b["ci95"][1] and b["n"] == 20
+
+
+def test_wilson_interval_matches_its_closed_form():
+  """rate_ci95 (scipy's Wilson score interval) against the formula, including the all-or-nothing ends."""
+  z = 1.959963984540054
+  for n in (1, 2, 7, 64):
+    for k in range(n + 1):
+      p = k / n
+      centre, half = (p + z * z / (2 * n)) / (1 + z * z / n), z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (
+          1 + z * z / n)
+      r = metrics.rate_ci95(k, n)
+      assert r["mean"] == p and r["n"] == n
+      np.testing.assert_allclose(r["ci95"], [max(0.0, centre - half), min(1.0, centre + half)], rtol=0, atol=1e-12)
+  assert metrics.rate_ci95(0, 5)["ci95"][0] == 0.0 and metrics.rate_ci95(5, 5)["ci95"][1] == 1.0
+  with pytest.raises(ValueError, match="0/1 samples"):
+    metrics.rate_ci95(np.array([0.5, 1.0]))
 
 
 def test_episode_returns_and_seed_aggregation():
@@ -192,6 +209,23 @@ def test_eval_bad_input_is_a_user_error(tmp_path, capsys):
     evaluate.main(["--run", str(run), "--fixed-sigma-run", str(run)])
   with pytest.raises(UserError, match="--video-format"):
     evaluate.main(["--run", str(run), "--video-format", "avi"])
+
+
+def test_eval_options_read_naturally_and_help_lists_each_with_its_default(capsys):
+  """--video/--no-video and --obstacle/--no-obstacle (the README's --no-video keeps working); --help names every
+  option and its default."""
+  cfg = evaluate.parse(["--run", "r"])
+  assert cfg.video and cfg.obstacle
+  cfg = evaluate.parse(["--run", "r", "--no-video", "--no-obstacle"])
+  assert not cfg.video and not cfg.obstacle
+  assert evaluate.parse(["--run", "r", "--no-video", "--video"]).video
+  assert evaluate.main(["--help"]) == 0
+  out = capsys.readouterr().out
+  fields = dataclasses.fields(evaluate.EvalConfig)
+  for f in fields:
+    assert f"--{f.name.replace('_', '-')}" in out, f.name
+  assert "--video, --no-video" in out and "--obstacle, --no-obstacle" in out and "--no-no-" not in out
+  assert out.count("(default:") == len(fields)
 
 
 def _write_tiny_solo12_data(d: Path, n_ep: int = 6, t_len: int = 10) -> Path:

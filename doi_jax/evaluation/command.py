@@ -1,0 +1,187 @@
+"""The `doi eval` command: its options (`EvalConfig`), `parse`, and `main`, which evaluates the run (and its seeds and
+fixed-σ companion) and writes eval.json, figures/, videos/ and report.md. See doi_jax/evaluation/__init__.py."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import shlex
+import sys
+import time
+from pathlib import Path
+
+from doi_jax import configs
+from doi_jax.errors import UserError
+from doi_jax.evaluation.inputs import (check_run_dir, data_dir_of, load_ratios, log, read_config, resolve_seed_runs,
+                                       sweep_of)
+from doi_jax.evaluation.report import make_figures, make_videos, write_report
+from doi_jax.evaluation.run import RunResult, evaluate_run
+from doi_jax.evaluation.summaries import aggregate, json_clean
+from doi_jax.fileio import write_json
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+  """Options of `doi eval` (any field: `--field value`)."""
+  run: str = ""
+  """Run folder written by `doi train` (holds config.json, ratios.npz, checkpoints/, metrics.jsonl)."""
+  data: str | None = None
+  """Dataset folder with offline.hdf5; unset = the one recorded in RUN/config.json. Needed for the data
+  expert's return and the per-behaviour η shares; evaluation goes on without it."""
+  out: str | None = None
+  """Where to write eval.json, figures/, videos/, report.md; unset = RUN."""
+  episodes: int = 32
+  """Monte Carlo episodes per policy (each ε × skill, and the SMODICE expert)."""
+  seeds: tuple[str, ...] = ()
+  """Other training runs (seeds) of the same ε sweep to aggregate with RUN: run folders, or one number N meaning
+  RUN plus the N − 1 sibling runs RUN-seed1 … RUN-seed{N−1}."""
+  fixed_sigma_run: str | None = None
+  """A companion run trained with `--fixed-sigma ...` (Supplementary D): evaluated the same way, its figures
+  (S1, S2) and tables go into this report."""
+  episode_length: int = 0
+  """Steps per episode; 0 = the env's (as the data)."""
+  gamma: float = 0.99
+  """Discount of the successor representation ψ_z (SMODICE default)."""
+  obstacle_heights: tuple[float, ...] = (0.3, 0.6)
+  """Box heights (m) of the obstacle experiment."""
+  obstacle_episodes: int = 0
+  """Episodes per policy and box height; 0 = `episodes`."""
+  obstacle: bool = True
+  """Run the obstacle experiment (--no-obstacle skips it)."""
+  robust_threshold: float = 0.5
+  """A skill counts as robust at a box height when its success rate is at least this."""
+  video: bool = True
+  """Render videos of the skills (--no-video skips them and needs no OpenGL)."""
+  video_steps: int = 150
+  """Frames per video (50 fps: 150 = 3 s)."""
+  video_epsilons: str = "max"
+  """Which ε get per-skill videos: "max" (the most diverse), "all", or comma-separated ε values."""
+  video_format: str = "mp4"
+  """mp4 or gif."""
+  render_height: int = 240
+  """Video frame height (px)."""
+  render_width: int = 320
+  """Video frame width (px)."""
+  bootstrap: int = 200
+  """Bootstrap resamples for the CIs of the across-skill statistics (SR distance, base-height std)."""
+  seed: int = 0
+  """PRNG seed of the rollouts (resets, domain randomisation, noise)."""
+
+
+def parse(argv: list[str]) -> EvalConfig:
+  """`doi eval`'s options from the command line; UserError for values no evaluation can use."""
+  cfg = configs.override(EvalConfig(), list(argv), prog="doi eval",
+                         description="Evaluate a trained DOI run: offline ratio metrics, MJX Monte Carlo, obstacle "
+                                     "test, figures, videos, report.md.")
+  if not cfg.run:
+    raise UserError("--run is required: the folder written by `doi train`")
+  if cfg.episodes < 1:
+    raise UserError(f"--episodes must be at least 1, got {cfg.episodes}")
+  if cfg.video_format not in ("mp4", "gif"):
+    raise UserError(f"--video-format must be mp4 or gif, got {cfg.video_format!r}")
+  if cfg.out:  # here, not after the whole simulation, when the first figure is written
+    from doi_jax.train import check_out_folder
+    check_out_folder(cfg.out, "--out")
+  return cfg
+
+
+def _set_gl_backend() -> None:
+  """Chooses MUJOCO_GL before anything imports mujoco (it reads the variable once, at import).
+
+  A backend whose library is missing makes `import mujoco` itself fail, not just rendering, so each candidate is
+  tried in a separate Python first (`video.choose_gl_backend`): egl first with a GPU, osmesa (software) first
+  without; if neither renders, MUJOCO_GL=disabled and the numbers are still computed (no videos; the notes say what
+  to install). A MUJOCO_GL set by the user is kept when it works here. Also with --no-video: this sets the variable
+  for the whole process, and a process may run several evaluations (the tests do)."""
+  if "mujoco" in sys.modules:  # too late to choose: this process has its backend already
+    return
+  from doi_jax import video as _video
+  asked = os.environ.get("MUJOCO_GL", "").strip()
+  if asked and asked.lower() in _video.GL_OFF:
+    return
+  if asked:
+    err = _video.gl_error(asked)
+    if err is None:
+      return
+    log(f"MUJOCO_GL={asked} does not render here ({err}); MUJOCO_GL=disabled, no videos")
+    os.environ["MUJOCO_GL"] = "disabled"
+    return
+  try:
+    import jax
+    gpu = jax.default_backend() == "gpu"
+  except Exception:
+    gpu = False
+  backend = _video.choose_gl_backend(("egl", "osmesa") if gpu else ("osmesa", "egl"))
+  os.environ["MUJOCO_GL"] = backend
+  if backend in _video.GL_BACKENDS:
+    os.environ["PYOPENGL_PLATFORM"] = backend  # mujoco refuses a PYOPENGL_PLATFORM that differs from MUJOCO_GL
+  else:
+    log(f"{_video.GL_HINT}; MUJOCO_GL=disabled, no videos")
+
+
+def _evaluate_group(run: Path, seeds: list[Path], cfg: EvalConfig, data_dir: Path | None
+                    ) -> tuple[RunResult, list[RunResult], dict]:
+  """`run` and its seed runs (no videos; each on its own recorded dataset unless --data is given), aggregated."""
+  main = evaluate_run(run, cfg, data_dir)
+  results = [main]
+  for s in seeds:
+    s_data = data_dir if cfg.data else (data_dir_of(None, read_config(s)) or data_dir)
+    results.append(evaluate_run(s, dataclasses.replace(cfg, video=False), s_data))
+  return main, results, aggregate(results)
+
+
+def main(argv: list[str] | None = None) -> int:
+  argv = list(sys.argv[1:] if argv is None else argv)
+  try:
+    cfg = parse(argv)
+  except SystemExit as e:  # --help, or tyro's own usage message
+    return int(e.code or 0)
+  run = check_run_dir(cfg.run)
+  out_dir = Path(cfg.out) if cfg.out else run
+  _set_gl_backend()
+  data_dir = data_dir_of(cfg.data, read_config(run))
+  seed_runs = resolve_seed_runs(run, cfg.seeds)
+  for s in seed_runs:
+    check_run_dir(s)
+  fs_run = None
+  if cfg.fixed_sigma_run:
+    fs_run = check_run_dir(cfg.fixed_sigma_run)
+    if sweep_of(load_ratios(fs_run), read_config(fs_run))["axis"] != "fixed_sigma":
+      raise UserError(f"--fixed-sigma-run {fs_run}: that run sweeps ε, not a fixed σ(μ_z) (train it with "
+                      "--fixed-sigma ...)")
+
+  main_res, results, agg = _evaluate_group(run, seed_runs, cfg, data_dir)
+  fig_dir = out_dir / "figures"
+  figs = make_figures(main_res, agg, fig_dir)
+  fs = None
+  if fs_run is not None:
+    fs_data = data_dir if cfg.data else (data_dir_of(None, read_config(fs_run)) or data_dir)
+    fs_res, _, fs_agg = _evaluate_group(fs_run, [], dataclasses.replace(cfg, video=False), fs_data)
+    fs = (fs_res, fs_agg, make_figures(fs_res, fs_agg, fig_dir, prefix="fixed_sigma_"))
+
+  videos: list[str] = []
+  if cfg.video and main_res.qpos is not None:
+    t0 = time.time()
+    try:
+      videos = make_videos(main_res, cfg, out_dir / "videos")
+      log(f"{len(videos)} videos in {time.time() - t0:.1f} s")
+    except Exception as e:  # a missing GL backend must not cost the numbers: report it and write the rest
+      hint = ("" if any(k in str(e) for k in ("OpenGL", "imageio-ffmpeg"))  # those errors say what to install
+              else "for videos install libosmesa6 or use MUJOCO_GL=egl on a GPU; ")
+      msg = (f"videos failed ({type(e).__name__}: {e}); MUJOCO_GL={os.environ.get('MUJOCO_GL')} — {hint}"
+             "--no-video skips them")
+      log(msg)
+      main_res.summary["notes"].append(msg)
+
+  report = {
+      **main_res.summary,
+      "seeds": {"runs": [r.summary for r in results[1:]], "aggregate": agg},
+      "fixed_sigma_run": None if fs is None else {**fs[0].summary, "figures": fs[2]},
+      "figures": figs, "videos": videos,
+      "eval_config": configs.to_dict(cfg), "command": "doi eval " + " ".join(shlex.quote(a) for a in argv),
+  }
+  write_json(out_dir / "eval.json", json_clean(report))
+  write_report(out_dir / "report.md", main_res, agg, figs, videos, argv, fs)
+  n_figs = len(figs) + (len(fs[2]) if fs else 0)
+  log(f"wrote {out_dir / 'eval.json'}, {n_figs} figures, {len(videos)} videos, {out_dir / 'report.md'}")
+  return 0

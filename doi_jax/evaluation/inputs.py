@@ -1,0 +1,187 @@
+"""What `doi eval` reads: the run folder written by `doi train` (ratios.npz, config.json, metrics.jsonl), the sweep it
+ran, the seed runs to aggregate with it, its dataset folder and the env settings that reproduce the data.
+
+config.json is `doi train`'s record (doi_jax/train.py `run_record`): {"config": the DOIConfig fields, "dataset":
+{"env", "num_rows", ...}, "config_name", "data": the dataset folder, "format_version"}.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from doi_jax import configs
+from doi_jax.errors import UserError
+
+SIMULATED_ENVS = ("solo12_locomotion", "solo12_obstacle")
+DEFAULT_ENV = "solo12_locomotion"
+DEFAULT_COMMAND = (1.0, 0.0, 0.0)
+
+
+def log(msg: str) -> None:
+  print(f"[doi eval] {msg}", flush=True)
+
+
+def check_run_dir(run: str | os.PathLike) -> Path:
+  run = Path(run)
+  if not run.is_dir():
+    raise UserError(f"run folder {str(run)!r} does not exist (expected the --out folder of `doi train`)")
+  if not (run / "ratios.npz").is_file():
+    raise UserError(f"{run / 'ratios.npz'}: missing — this run has not finished training "
+                    f"(`doi train` writes ratios.npz at the end)")
+  return run
+
+
+def load_ratios(run: Path) -> dict[str, np.ndarray]:
+  """RUN/ratios.npz, validated: `epsilon [E]`, `eta_expert [N]`, `eta [E, Z, N]` (and `fixed_sigma [E]`)."""
+  path = run / "ratios.npz"
+  try:
+    with np.load(path) as f:
+      r = {k: np.asarray(f[k]) for k in f.files}
+  except Exception as e:  # corrupt/truncated zip
+    raise UserError(f"{path}: cannot be read ({e})") from e
+  for k in ("epsilon", "eta_expert", "eta"):
+    if k not in r:
+      raise UserError(f"{path}: missing array {k!r} (has {sorted(r)})")
+  eps, eta, eta_e = r["epsilon"].astype(np.float64), r["eta"], r["eta_expert"]
+  if eps.ndim != 1 or eta.ndim != 3 or eta_e.ndim != 1:
+    raise UserError(f"{path}: expected epsilon [E], eta [E, Z, N], eta_expert [N]; got {eps.shape}, {eta.shape}, "
+                    f"{eta_e.shape}")
+  if eta.shape[0] != eps.shape[0] or eta.shape[2] != eta_e.shape[0]:
+    raise UserError(f"{path}: shapes disagree: epsilon {eps.shape}, eta {eta.shape}, eta_expert {eta_e.shape}")
+  if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(eta_e))):
+    raise UserError(f"{path}: eta / eta_expert contain non-finite values")
+  out = {"epsilon": eps, "eta": eta, "eta_expert": eta_e}
+  if "fixed_sigma" in r and r["fixed_sigma"].shape == eps.shape:
+    out["fixed_sigma"] = r["fixed_sigma"].astype(np.float64)
+  return out
+
+
+def read_config(run: Path) -> dict:
+  """RUN/config.json, or {} when there is none."""
+  path = run / "config.json"
+  if not path.is_file():
+    return {}
+  try:
+    return json.loads(path.read_text())
+  except json.JSONDecodeError as e:
+    raise UserError(f"{path}: not valid JSON ({e})") from e
+
+
+def read_training_log(run: Path) -> list[dict]:
+  """RUN/metrics.jsonl records that carry σ(μ) and φ (a torn last line from a killed run is skipped)."""
+  path = run / "metrics.jsonl"
+  if not path.is_file():
+    return []
+  out = []
+  for line in path.read_text().splitlines():
+    try:
+      rec = json.loads(line)
+    except json.JSONDecodeError:
+      continue
+    if "sigma_mu" in rec and "phi_kl" in rec and "outer_step" in rec:
+      out.append(rec)
+  return out
+
+
+def train_command(run: Path, config: dict) -> str | None:
+  """The `doi train` command that reproduces RUN: its named config plus every field that differs from it."""
+  if not isinstance(config.get("config"), dict):
+    return None
+  from doi_jax.doi.config import NAMED
+  name = config.get("config_name") or "default"
+  parts = ["doi train"]
+  if config.get("data"):
+    parts.append(f"--data {shlex.quote(str(config['data']))}")
+  parts += [f"--config {shlex.quote(name)}", f"--out {shlex.quote(str(run))}"]
+  base = configs.to_dict(NAMED[name]) if name in NAMED else {}
+  for k, v in config["config"].items():
+    if k in base and base[k] != v:
+      vals = v if isinstance(v, list) else [v]
+      parts.append(f"--{k.replace('_', '-')} " + " ".join(shlex.quote(str(x)) for x in vals))
+  return " ".join(parts)
+
+
+def sweep_of(ratios: dict[str, np.ndarray], config: dict) -> dict:
+  """What the run's sweep entries vary: the KL bound ε (DOI), or a fixed σ(μ_z) (Supplementary D, `--fixed-sigma`).
+
+  ratios.npz's `fixed_sigma` is NaN for a learned σ(μ_z); `--variant smodice-dagger` pins σ to 1 but is no fixed-σ
+  sweep. Returns {axis: "epsilon" | "fixed_sigma", values [E], labels [E] (short, for legends/tables), xlabel,
+  epsilon [E]}.
+  """
+  eps = np.asarray(ratios["epsilon"], np.float64)
+  fs = ratios.get("fixed_sigma")
+  variant = (config.get("config") or {}).get("variant")
+  if fs is not None and np.all(np.isfinite(fs)) and variant != "smodice-dagger":
+    return {"axis": "fixed_sigma", "values": fs.tolist(), "epsilon": eps.tolist(), "xlabel": "fixed σ(μ_z)",
+            "labels": [f"σ={x:g}" for x in fs]}
+  if not np.all(np.isfinite(eps)):
+    raise UserError(f"ratios.npz: epsilon has non-finite entries {eps.tolist()} and the run records no fixed σ")
+  return {"axis": "epsilon", "values": eps.tolist(), "epsilon": eps.tolist(), "xlabel": "KL bound ε",
+          "labels": [f"ε={x:g}" for x in eps]}
+
+
+def resolve_seed_runs(run: Path, seeds: tuple[str, ...]) -> list[Path]:
+  """The other training runs to aggregate with `run`: the folders given, or for one number N the N − 1 siblings
+  RUN-seed1 … RUN-seed{N−1}."""
+  if not seeds:
+    return []
+  if len(seeds) == 1 and seeds[0].isdigit():
+    n = int(seeds[0])
+    if n < 1:
+      raise UserError(f"--seeds {n}: need at least 1")
+    out = []
+    for k in range(1, n):
+      sibling = Path(f"{run}-seed{k}")
+      if not sibling.is_dir():
+        raise UserError(f"--seeds {n}: no run folder for seed {k}; looked for {sibling}")
+      out.append(sibling)
+    return out
+  return [Path(s) for s in seeds]
+
+
+def data_dir_of(data: str | None, config: dict) -> Path | None:
+  """The dataset folder: `--data` (checked), else the one RUN/config.json records when it still holds offline.hdf5."""
+  if data:
+    d = Path(data)
+    if not (d / "offline.hdf5").is_file():
+      raise UserError(f"--data {data}: no offline.hdf5 in that folder")
+    return d
+  v = config.get("data")
+  if isinstance(v, str) and v and (Path(v) / "offline.hdf5").is_file():
+    return Path(v)
+  return None
+
+
+def env_settings(offline, data_dir: Path | None) -> dict:
+  """The env config overrides that reproduce the data's env: the collector's command and episode length (DATA/
+  collect.json, overridden by the dataset attrs `command`, `episode_length`), domain randomisation on; without a
+  record, the paper's fixed forward command (1, 0, 0) m/s."""
+  rec: dict[str, Any] = {}
+  if data_dir is not None and (data_dir / "collect.json").is_file():
+    try:
+      c = json.loads((data_dir / "collect.json").read_text())
+      rec.update({k: c[k] for k in ("command", "episode_length") if k in c})
+    except (OSError, json.JSONDecodeError):
+      pass
+  if offline is not None:
+    for k in ("command", "episode_length"):
+      v = offline.attrs.get(k)
+      if isinstance(v, (str, bytes)):  # `doi collect` writes the command as a JSON list
+        try:
+          v = json.loads(v)
+        except json.JSONDecodeError:
+          continue
+      if v is not None:
+        rec[k] = v
+  out: dict[str, Any] = {"randomize": True}
+  if "episode_length" in rec:
+    out["episode_length"] = int(rec["episode_length"])
+  cmd = rec.get("command")
+  out["fixed_command"] = DEFAULT_COMMAND if cmd is None else tuple(float(x) for x in cmd)
+  return out

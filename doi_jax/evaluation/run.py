@@ -1,0 +1,119 @@
+"""`evaluate_run`: everything `doi eval` measures on one training run — the offline η metrics and, when its data
+names a simulator, the MJX Monte Carlo and the obstacle test — as a `RunResult`."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from doi_jax.errors import UserError
+from doi_jax.evaluation.inputs import (DEFAULT_ENV, SIMULATED_ENVS, check_run_dir, env_settings, load_ratios, log,
+                                       read_config, read_training_log, sweep_of, train_command)
+from doi_jax.evaluation.rollouts import make_env, make_rollout, policy_table
+from doi_jax.evaluation.summaries import data_expert_return, offline_metrics, summarise_obstacle, summarise_online
+
+if TYPE_CHECKING:
+  from doi_jax.evaluation.command import EvalConfig
+
+
+@dataclasses.dataclass
+class RunResult:
+  """Everything measured on one training run (JSON-ready `summary`, plus arrays for figures and videos)."""
+  path: Path
+  summary: dict
+  ratios: dict[str, np.ndarray]
+  log: list[dict]
+  qpos: np.ndarray | None = None            # [P, T, nq] of the locomotion rollout
+  obstacle_qpos: dict[float, np.ndarray] = dataclasses.field(default_factory=dict)
+  obstacle_scene: dict[float, dict] = dataclasses.field(default_factory=dict)  # box geometry, for rendering
+
+
+def evaluate_run(run: Path, cfg: EvalConfig, data_dir: Path | None) -> RunResult:
+  """Offline metrics, and (when the data names a simulator) the MJX Monte Carlo and obstacle test, of one run."""
+  run = check_run_dir(run)
+  ratios = load_ratios(run)
+  config = read_config(run)
+  training_log = read_training_log(run)
+  e_count, z_count = ratios["eta"].shape[:2]
+
+  offline = expert_states = None
+  if data_dir is not None:
+    from doi_jax.dataset import load_offline
+    offline = load_offline(data_dir / "offline.hdf5")
+    if offline.num_rows != ratios["eta"].shape[2]:
+      raise UserError(f"{run / 'ratios.npz'} has {ratios['eta'].shape[2]} rows but {offline.path} has "
+                      f"{offline.num_rows}: --data is not the dataset this run was trained on")
+    if "is_expert" in offline.infos and (data_dir / "expert.hdf5").exists():  # for the Π ceiling
+      from doi_jax.dataset import load_expert
+      expert_states = load_expert(data_dir / "expert.hdf5", offline)
+
+  sweep = sweep_of(ratios, config)
+  log(f"{run}: offline metrics over {ratios['eta'].shape[2]} transitions, {', '.join(sweep['labels'])}, "
+       f"{z_count} skills")
+  summary: dict[str, Any] = {
+      "run": str(run), "data": None if data_dir is None else str(data_dir), "epsilon": sweep["epsilon"],
+      "sweep": sweep, "num_skills": int(z_count), "train_command": train_command(run, config),
+      "offline": offline_metrics(ratios, offline, expert_states), "online": None, "obstacle": None, "notes": [],
+  }
+  if data_dir is None:
+    summary["notes"].append("no dataset folder (neither --data nor a readable RUN/config.json `data`): no data "
+                            "expert return and no per-behaviour η shares")
+
+  env_name = (config.get("dataset") or {}).get("env") or (offline.env_name if offline is not None else None)
+  summary["env"] = env_name
+  result = RunResult(path=run, summary=summary, ratios=ratios, log=training_log)
+  if env_name not in SIMULATED_ENVS:
+    # The policies are only needed to act in a simulator: an offline-only evaluation does not load them.
+    summary["notes"].append(
+        f"dataset env {env_name!r} has no simulator in this project (known: {', '.join(SIMULATED_ENVS)}): offline "
+        "metrics and figures only, no Monte Carlo, obstacle test or videos")
+    return result
+
+  from doi_jax.train import load_run
+  trained = load_run(run)
+  if len(trained.epsilons) != e_count or int(trained.num_skills) != z_count:
+    raise UserError(f"{run}: checkpoint has {len(trained.epsilons)} sweep entries × {trained.num_skills} skills but "
+                    f"ratios.npz has {e_count} × {z_count}")
+
+  import jax
+  settings = env_settings(offline, data_dir)
+  env = make_env(DEFAULT_ENV if env_name == "solo12_obstacle" else env_name, settings, cfg.episode_length)
+  if env.observation_size != trained.obs_dim or env.action_size != trained.act_dim:
+    raise UserError(f"{run}: policies take {trained.obs_dim} observations / give {trained.act_dim} actions but env "
+                    f"{env_name} has {env.observation_size} / {env.action_size}")
+  num_steps = int(cfg.episode_length or getattr(getattr(env, "config", None), "episode_length", 250))
+  summary["env_settings"] = dict(settings)
+  summary["episode_length"] = num_steps
+  summary["gamma"] = cfg.gamma
+
+  t0 = time.time()
+  act, p_count = policy_table(trained, cfg.episodes)
+  roll = make_rollout(env, act, p_count, cfg.episodes, num_steps, cfg.gamma)
+  res = jax.device_get(roll(jax.random.PRNGKey(cfg.seed)))
+  log(f"{run}: {p_count} policies × {cfg.episodes} episodes × {num_steps} steps in {time.time() - t0:.1f} s "
+       f"(compile included)")
+  summary["online"] = summarise_online(res, e_count, z_count, data_expert_return(offline), cfg.bootstrap, cfg.seed)
+  result.qpos = np.asarray(res["qpos"])
+
+  if cfg.obstacle and cfg.obstacle_heights:
+    obs_eps = cfg.obstacle_episodes or cfg.episodes
+    summary["obstacle"] = {"heights": [float(h) for h in cfg.obstacle_heights], "threshold": cfg.robust_threshold,
+                           "results": {}}
+    for h in cfg.obstacle_heights:
+      t0 = time.time()
+      env_o = make_env("solo12_obstacle", settings, cfg.episode_length, obstacle_height=h)
+      act_o, _ = policy_table(trained, obs_eps)
+      roll_o = make_rollout(env_o, act_o, p_count, obs_eps, num_steps, cfg.gamma)
+      res_o = jax.device_get(roll_o(jax.random.PRNGKey(cfg.seed + 1)))
+      summary["obstacle"]["results"][f"{h:g}"] = summarise_obstacle(res_o, e_count, z_count, cfg.robust_threshold)
+      result.obstacle_qpos[float(h)] = np.asarray(res_o["qpos"])
+      ocfg = getattr(env_o, "config", None)
+      result.obstacle_scene[float(h)] = {k: getattr(ocfg, k) for k in ("obstacle_height", "obstacle_width",
+                                                                       "obstacle_distance", "obstacle_depth")
+                                         if hasattr(ocfg, k)} or {"obstacle_height": float(h)}
+      log(f"{run}: obstacle {h:g} m, {obs_eps} episodes per policy, in {time.time() - t0:.1f} s")
+  return result
