@@ -28,6 +28,7 @@ commands:
 Typical:  doi collect --config default --out data/default
           doi train --data data/default --config default --out runs/default --epsilon 0 1 2 4
           doi eval --run runs/default
+Python:   from doi_jax import collect, fit, load_run, make_inference_fn   (see `help(doi_jax)`)
 """
 
 

@@ -1,9 +1,14 @@
 """`doi collect`: train the DOMINO diverse trainer, then write the offline and expert datasets.
 
-    doi collect --config default --out data/default [--force] [--domino.num_iterations 10 ...]
+    doi collect --config default --out data/default [--force] [--domino.num-iterations 10 ...]
 
-DIR/ gets collect.json (the resolved config), training/ (orbax checkpoints, metrics.jsonl, tb/),
-offline.hdf5 and expert.hdf5 (DATASET.md layout, written through `DatasetWriter`).
+    import doi_jax                                 # from Python (the module itself is callable):
+    doi_jax.collect("data/mine", "default", offline_episodes=80, domino={"num_iterations": 20})
+
+DIR/ gets collect.json (the resolved config's fields, plus `provenance`: package version, git
+commit, JAX, devices; a resumed collection ignores it), training/ (orbax checkpoints,
+metrics.jsonl, tb/), offline.hdf5 and expert.hdf5 (DATASET.md layout, written through
+`DatasetWriter`).
 
 Offline data (ALGORITHM.md "Data collection"): a mixture over the training checkpoints in order
 (1/2, 1/4, 1/8, 1/16, 1/32, 1/32 of the non-expert rows), all skills of each, stochastic actions,
@@ -21,28 +26,56 @@ Observations are stored without the skill one-hot.
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import json
 import os
 import shutil
 import sys
 import time
+import types
 from pathlib import Path
-from typing import Callable
+from typing import Annotated, Callable, Literal
 
 import numpy as np
+import tyro
 
-from doi_jax import configs
+from doi_jax import configs, runs
+from doi_jax.domino.config import NAMED, CollectConfig
 from doi_jax.errors import UserError
 
 PROG = "doi collect"
+DESCRIPTION = ("Train the DOMINO diverse trainer (skill-conditioned PPO + successor-feature repulsion), then write "
+               "DIR/offline.hdf5 (a mixture over its checkpoints) and DIR/expert.hdf5. --config NAME picks the "
+               "defaults of the fields below (shown for the chosen one); any field overrides them. The same "
+               "command again resumes.")
 DATA_FILES = ("offline.hdf5", "expert.hdf5")
 OFFLINE_FILE, EXPERT_FILE = 0, 1
 
 
 def _named():
-  from doi_jax.domino.config import NAMED
   return NAMED
+
+
+@dataclasses.dataclass(frozen=True)
+class CollectCommand:
+  """The options of `doi collect` (`--config NAME` picks the defaults of `cfg`; see doi_jax/configs.py)."""
+
+  out: Annotated[str | None, tyro.conf.arg(metavar="DIR", help_behavior_hint="(required)")] = None
+  """Output folder: collect.json, training/, offline.hdf5, expert.hdf5. An unfinished collection resumes."""
+  config: Literal[tuple(NAMED)] = "default"  # type: ignore[valid-type]
+  """Named config whose values are the defaults of the fields below (`default`: 2 CPU cores; `paper`: the paper's scale on a GPU; `smoke`: tests)."""
+  force: bool = False
+  """Delete this command's earlier outputs in DIR (collect.json, training/, the .hdf5 files) and start over."""
+  progress: bool = True
+  """Show progress bars (`--no-progress`: none)."""
+  cfg: Annotated[CollectConfig, tyro.conf.arg(name="")] = NAMED["default"]
+  """Collection and DOMINO hyper-parameters."""
+
+  def validate(self) -> None:
+    """UserError naming the first missing option or bad field."""
+    if not self.out:
+      raise UserError("--out DIR is required (the folder for offline.hdf5, expert.hdf5 and training/)")
+    validate_config(self.cfg)
 
 
 # --- planning the windows ----------------------------------------------------------------------------
@@ -238,7 +271,9 @@ def write_file(path: Path, which: int, specs: np.ndarray, chunk_fn, actors, norm
 # --- the output folder ----------------------------------------------------------------------------
 
 def prepare_out(out: Path, cfg, force: bool) -> None:
-  """Checks the output folder; refuses anything that is not empty or this collection's own."""
+  """Checks the output folder; refuses anything that is not empty or this collection's own.
+
+  Writes DIR/collect.json: the config's fields and `provenance` (which a later resume ignores)."""
   resolved = configs.to_dict(cfg)
   if out.exists() and not out.is_dir():
     raise UserError(f"--out {str(out)!r} exists and is not a folder")
@@ -259,10 +294,12 @@ def prepare_out(out: Path, cfg, force: bool) -> None:
       previous = json.loads(meta.read_text())
     except (OSError, json.JSONDecodeError) as e:
       raise UserError(f"{meta} is unreadable ({e}): a half-written previous run; pass --force to start over")
-    if previous != resolved:
-      diff = sorted(_diff(previous, resolved))
+    if not isinstance(previous, dict):
+      raise UserError(f"{meta} is not a JSON object: a foreign previous run; pass --force to start over")
+    diff = runs.config_diff(resolved, runs.comparable(previous), where="DIR")
+    if diff:
       raise UserError(f"{str(out)!r} holds a collection made with a different config (fields differ: "
-                      f"{', '.join(diff[:8])}); pass --force to overwrite it, or choose another --out")
+                      f"{'; '.join(diff[:8])}); pass --force to overwrite it, or choose another --out")
     training = out / "training"
     if (out / DATA_FILES[0]).exists() and not (training / "done.json").exists():
       raise UserError(f"{out}: offline.hdf5 exists but training/done.json does not: a half-written "
@@ -278,15 +315,7 @@ def prepare_out(out: Path, cfg, force: bool) -> None:
   for stale in out.glob(".*.hdf5.*.tmp"):
     stale.unlink(missing_ok=True)
   from doi_jax.fileio import write_json
-  write_json(out / "collect.json", resolved)
-
-
-def _diff(a, b, prefix=""):
-  if isinstance(a, dict) and isinstance(b, dict):
-    for k in set(a) | set(b):
-      yield from _diff(a.get(k), b.get(k), f"{prefix}{k}.")
-  elif a != b:
-    yield prefix.rstrip(".")
+  write_json(out / "collect.json", runs.with_provenance(resolved))
 
 
 # --- entry points ---------------------------------------------------------------------------------
@@ -351,26 +380,44 @@ def collect(cfg, out, force: bool = False, progress: bool = True, *, stop_traini
   return summary
 
 
+def collect_dataset(out: str | os.PathLike, config: str | CollectConfig = "default", *, force: bool = False,
+                    progress: bool = True, **overrides) -> dict:
+  """Collects a dataset into the folder `out`: `doi collect` from Python (also `doi_jax.collect(...)`).
+
+  config: a named config (`"default"`, `"paper"`, `"smoke"`) or a CollectConfig; `overrides` replace its fields,
+  a dict for the nested `domino` (`collect_dataset("data/x", "smoke", seed=1, domino={"num_iterations": 3})`).
+  Everything is checked first (UserError); an unfinished collection of the same config resumes. Returns
+  {"rows": {"offline", "expert"}, "train_s", "total_s"}.
+  """
+  _, cfg = configs.resolve(NAMED, config, overrides)
+  validate_config(cfg)
+  return collect(cfg, out, force=force, progress=progress)
+
+
+def parse_command(argv: list[str]) -> CollectCommand:
+  """`doi collect`'s command line (not validated; SystemExit for --help or a malformed option)."""
+  return configs.parse_command(CollectCommand, NAMED, argv, prog=PROG, description=DESCRIPTION)
+
+
 def main(argv: list[str] | None = None) -> int:
   argv = sys.argv[1:] if argv is None else list(argv)
-  parser = argparse.ArgumentParser(prog=PROG, add_help=False)
-  parser.add_argument("--config", default="default")
-  parser.add_argument("--out")
-  parser.add_argument("--force", action="store_true")
-  parser.add_argument("--no-progress", action="store_true")
-  parser.add_argument("-h", "--help", action="store_true")
-  known, rest = parser.parse_known_args(argv)
-  named = _named()
-  base = configs.pick(named, known.config)
-  if known.help:
-    print(f"usage: {PROG} --config {{{','.join(named)}}} --out DIR [--force] [--no-progress] [overrides]\n")
-    configs.override(base, ["--help"], PROG, __doc__)
-    return 0
-  if not known.out:
-    raise UserError("--out DIR is required (the folder for offline.hdf5, expert.hdf5 and training/)")
-  cfg = configs.override(base, rest, PROG, __doc__)
-  summary = collect(cfg, known.out, force=known.force, progress=not known.no_progress)
-  print(f"{PROG}: wrote {known.out}/offline.hdf5 ({summary['rows']['offline']} rows) and "
-        f"{known.out}/expert.hdf5 ({summary['rows']['expert']} rows) in {summary['total_s']:.0f} s "
+  try:
+    cmd = parse_command(argv)
+  except SystemExit as e:  # --help, or tyro's own usage error
+    return int(e.code or 0)
+  cmd.validate()
+  summary = collect_dataset(cmd.out, cmd.cfg, force=cmd.force, progress=cmd.progress)
+  print(f"{PROG}: wrote {cmd.out}/offline.hdf5 ({summary['rows']['offline']} rows) and "
+        f"{cmd.out}/expert.hdf5 ({summary['rows']['expert']} rows) in {summary['total_s']:.0f} s "
         f"(training {summary['train_s']:.0f} s)")
   return 0
+
+
+class _CallableModule(types.ModuleType):
+  """`doi_jax.collect` is this module and, called, `collect_dataset` (`from doi_jax import collect`)."""
+
+  def __call__(self, out, config="default", **kwargs):
+    return collect_dataset(out, config, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule

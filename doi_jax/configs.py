@@ -1,16 +1,28 @@
-"""Named configurations and command-line overrides.
+"""Named configurations, command-line parsing and overrides: one pattern for every command.
 
 Hyper-parameters are typed (frozen) dataclasses with a docstring per field. A named config
 (`default` for a 2-core CPU, `paper` for the paper's scale on a GPU) is just an instance.
-Any field can be overridden on the command line: `--field value`, nested as
-`--section.field value`; a boolean field is a flag pair `--field` / `--no-field` (parsed by tyro,
-which also writes `--help` from the docstrings).
+
+A command (`doi train`, `doi collect`) is a frozen dataclass too: its own options (paths, flags),
+a `config: Literal[<names>]` field and a `cfg` field holding the config dataclass, flattened into
+the command's options (`tyro.conf.arg(name="")`), and a `validate()` that raises UserError.
+`parse_command` picks the named config given by `--config NAME` as the *defaults* of `cfg` and lets
+tyro parse the whole command line against them, so `--help` lists every option with the default
+of the chosen config (`doi train --config paper --help` shows the paper's). Any field can be
+overridden: `--field value`, nested as `--section.field value`; a boolean field is a flag pair
+`--field` / `--no-field`. (tyro's own `overridable_config_cli` selects the base config with a
+positional subcommand, `doi train paper ...`; ours keeps the `--config NAME` spelling.)
+
+From Python, `resolve(named, config, overrides)` does the same: a name or a config instance, then
+keyword overrides (nested dataclasses as dicts).
 """
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
+import typing
 from typing import Any, Mapping, Sequence, TypeVar
 
 import tyro
@@ -30,6 +42,82 @@ def pick(named: Mapping[str, T], name: str, what: str = "config") -> T:
 def override(default: T, args: Sequence[str], prog: str, description: str | None = None) -> T:
   """Parses `args` as overrides of the dataclass instance `default` (tyro)."""
   return tyro.cli(type(default), default=default, args=list(args), prog=prog, description=description)
+
+
+C = TypeVar("C")
+
+
+def config_name_of(args: Sequence[str], default: str = "default") -> str:
+  """The value of `--config NAME` (or `--config=NAME`) in `args`, else `default`; other options are left alone."""
+  pre = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+  pre.add_argument("--config", default=default)
+  known, _ = pre.parse_known_args(list(args))
+  return known.config
+
+
+def parse_command(cls: type[C], named: Mapping[str, Any], args: Sequence[str], prog: str,
+                  description: str | None = None, default: str = "default") -> C:
+  """Parses a command line into the command dataclass `cls` (fields `config` and `cfg`, see the module doc).
+
+  `--config NAME` selects `named[NAME]` (UserError listing the names if unknown) as the defaults of `cls.cfg`;
+  every other option overrides them. `--help` (SystemExit 0) lists them all; a malformed option is tyro's usage
+  error (SystemExit 2). The result is not validated: call its `validate()`.
+  """
+  name = config_name_of(args, default)
+  base = pick(named, name)
+  return tyro.cli(cls, default=cls(config=name, cfg=base), args=list(args), prog=prog, description=description)
+
+
+def replace(cfg: T, overrides: Mapping[str, Any]) -> T:
+  """`cfg` with the fields in `overrides` replaced; a nested dataclass field takes a dict of its own overrides.
+
+  Lists become tuples, and numbers the field's type (ints for a float field): the same config as the command
+  line's. UserError for a name that is not a field."""
+  if not overrides:
+    return cfg
+  cls = type(cfg)
+  fields = {f.name for f in dataclasses.fields(cls)}
+  hints = typing.get_type_hints(cls)
+  kwargs = {}
+  for k, v in overrides.items():
+    if k not in fields:
+      raise UserError(f"{k!r} is not a field of {cls.__name__}; known: {', '.join(sorted(fields))}")
+    current = getattr(cfg, k)
+    if dataclasses.is_dataclass(current) and isinstance(v, Mapping):
+      v = replace(current, v)
+    else:
+      v = _coerce(hints.get(k), v)
+    kwargs[k] = v
+  return dataclasses.replace(cfg, **kwargs)
+
+
+def resolve(named: Mapping[str, T], config: "str | T", overrides: Mapping[str, Any] | None = None,
+            what: str = "config") -> tuple[str | None, T]:
+  """(name or None, config) from a named config's name or a config instance, plus `overrides` (see `replace`)."""
+  if isinstance(config, str):
+    name, base = config, pick(named, config, what)
+  elif dataclasses.is_dataclass(config) and not isinstance(config, type):
+    name, base = None, config
+  else:
+    raise UserError(f"{what} must be a name ({', '.join(sorted(named))}) or a config instance, got "
+                    f"{type(config).__name__}")
+  return name, replace(base, overrides or {})
+
+
+def _coerce(hint: Any, v: Any) -> Any:
+  def scalar(t, x):
+    if t is float and isinstance(x, int) and not isinstance(x, bool):
+      return float(x)
+    return x
+  origin = typing.get_origin(hint)
+  if origin is tuple and isinstance(v, (list, tuple)):
+    args = typing.get_args(hint)
+    if len(args) == 2 and args[1] is Ellipsis:
+      return tuple(scalar(args[0], x) for x in v)
+    if len(args) == len(v):
+      return tuple(scalar(t, x) for t, x in zip(args, v))
+    return tuple(v)
+  return scalar(hint, v)
 
 
 def to_dict(cfg: Any) -> dict:

@@ -1,15 +1,23 @@
-"""`doi train`: train DOI skills offline from a dataset folder, and `load_run` to use them.
+"""`doi train`: train DOI skills offline from a dataset folder; `fit_dataset` and `load_run` for Python.
 
     doi train --data DIR --config default|paper --out RUN [--epsilon 0 1 2 4]
               [--fixed-sigma 0.2 0.5 ...] [--variant doi|smodice-dagger] [--FIELD VALUE ...]
 
-The ε (or fixed-σ) sweep trains as one program (jax.vmap). RUN/ holds config.json,
-precompute.json, metrics.jsonl (one record per outer step), tb/ (TensorBoard), checkpoints/
-(orbax; the observation statistics are part of it) and, at the end, ratios.npz. Every option and
-the dataset are checked, and the pre-compute (classifier, V_E, π_E) runs, before anything is
-written. Running the same command again resumes from the last checkpoint; once RUN holds a
-checkpoint, a different config is refused (a RUN with config.json but no checkpoint holds no
-finished step: it starts afresh and its config.json is overwritten).
+    from doi_jax import fit, load_run           # fit = fit_dataset
+    fit("data/default", "runs/mine", "default", outer_steps=100, epsilon=(0, 1))
+    run = load_run("runs/mine"); run.policy_apply(obs, eps_index, skill)
+
+The ε (or fixed-σ) sweep trains as one program (jax.vmap). RUN/ holds config.json (the config, the
+dataset's summary and the provenance of the run), precompute.json, metrics.jsonl (one record per
+outer step), tb/ (TensorBoard), checkpoints/ (orbax; the observation statistics are part of it)
+and, at the end, ratios.npz. Every option and the dataset are checked, and the pre-compute
+(classifier, V_E, π_E) runs, before anything is written. Running the same command again resumes
+from the last checkpoint; once RUN holds a checkpoint, a different config is refused (a RUN with
+config.json but no checkpoint holds no finished step: it starts afresh and its config.json is
+overwritten). The provenance (machine, versions, commit) may differ: a run resumes elsewhere.
+
+The config's `matmul_precision` holds for the device work of the run only
+(`jax.default_matmul_precision` around it): JAX's global setting is left as it was.
 
 Multi-host: set JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES and JAX_PROCESS_ID (or run under a
 launcher that jax.distributed.initialize() auto-detects, e.g. SLURM, and set DOI_DISTRIBUTED=1)
@@ -20,27 +28,50 @@ orbax writes the checkpoints from all processes.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
-import math
 import os
 import sys
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Annotated, Any, Callable, Literal
 
 import numpy as np
+import tyro
 
-from doi_jax import configs
+from doi_jax import configs, runs
 from doi_jax.doi.config import NAMED, DOIConfig
 from doi_jax.errors import UserError
 from doi_jax.fileio import JsonlWriter, atomic_path, write_json
 
-DESCRIPTION = ("Train DOI skills offline (pre-compute the SMODICE expert, then the DOI loop). Required: "
-               "--data DIR (with offline.hdf5, expert.hdf5) and --out RUN (the run folder). Optional: "
-               "--config NAME (default | paper); the fields below override it. The same command again "
-               "resumes the run.")
+PROG = "doi train"
+DESCRIPTION = ("Train DOI skills offline: pre-compute the SMODICE expert, then the DOI loop over the ε sweep "
+               "(one program). --config NAME picks the defaults of the config fields below (shown for the "
+               "chosen one); any field overrides them. The same command again resumes the run.")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainCommand:
+  """The options of `doi train` (`--config NAME` picks the defaults of `cfg`; see doi_jax/configs.py)."""
+
+  data: Annotated[str | None, tyro.conf.arg(metavar="DIR", help_behavior_hint="(required)")] = None
+  """Dataset folder holding offline.hdf5 and expert.hdf5 (D4RL layout, e.g. made by `doi collect`)."""
+  out: Annotated[str | None, tyro.conf.arg(metavar="RUN", help_behavior_hint="(required)")] = None
+  """Run folder: config.json, metrics.jsonl, tb/, checkpoints/, ratios.npz. An existing run resumes."""
+  config: Literal[tuple(NAMED)] = "default"  # type: ignore[valid-type]
+  """Named config whose values are the defaults of the fields below (`default`: 2 CPU cores; `paper`: the paper's scale on a GPU)."""
+  progress: bool = True
+  """Show a progress bar (`--no-progress`: none)."""
+  cfg: Annotated[DOIConfig, tyro.conf.arg(name="")] = NAMED["default"]
+  """DOI hyper-parameters."""
+
+  def validate(self) -> None:
+    """UserError naming the first missing option or bad field."""
+    if not self.data:
+      raise UserError("--data DIR is required (a folder with offline.hdf5 and expert.hdf5)")
+    if not self.out:
+      raise UserError("--out RUN is required (the run folder)")
+    self.cfg.validate()
 
 
 def maybe_initialize_distributed() -> None:
@@ -50,15 +81,15 @@ def maybe_initialize_distributed() -> None:
     jax.distributed.initialize()
 
 
+def parse_command(argv: list[str]) -> TrainCommand:
+  """`doi train`'s command line (not validated; SystemExit for --help or a malformed option)."""
+  return configs.parse_command(TrainCommand, NAMED, argv, prog=PROG, description=DESCRIPTION)
+
+
 def parse_args(argv: list[str]) -> tuple[str | None, str | None, str, DOIConfig]:
-  pre = argparse.ArgumentParser(add_help=False)
-  pre.add_argument("--data")
-  pre.add_argument("--out")
-  pre.add_argument("--config", default="default")
-  known, rest = pre.parse_known_args(argv)
-  cfg = configs.override(configs.pick(NAMED, known.config), rest, prog="doi train",
-                         description=DESCRIPTION)
-  return known.data, known.out, known.config, cfg
+  """(data, out, config name, config) of a command line (`parse_command`'s fields)."""
+  cmd = parse_command(argv)
+  return cmd.data, cmd.out, cmd.config, cmd.cfg
 
 
 def _dataset_summary(offline) -> dict:
@@ -67,41 +98,40 @@ def _dataset_summary(offline) -> dict:
           "env": offline.env_name, "num_episodes": int(offline.init_mask.sum())}
 
 
-def _diff(a: Any, b: Any, prefix: str = "") -> list[str]:
-  if isinstance(a, dict) and isinstance(b, dict):
-    out = []
-    for k in sorted(set(a) | set(b)):
-      out += _diff(a.get(k, "<absent>"), b.get(k, "<absent>"), f"{prefix}{k}.")
-    return out
-  return [] if a == b else [f"{prefix[:-1]}: {b!r} in RUN, {a!r} now"]
-
-
-def _json_floats(x) -> list:
-  """NaN -> None, so metrics.jsonl is strict JSON."""
-  arr = np.asarray(x, np.float64)
-  return np.where(np.isnan(arr), None, arr).tolist() if arr.ndim else (None if np.isnan(arr) else float(arr))
-
-
 def main(argv: list[str] | None = None) -> int:
   argv = sys.argv[1:] if argv is None else list(argv)
   try:
-    data_dir, out, config_name, cfg = parse_args(argv)
+    cmd = parse_command(argv)
   except SystemExit as e:  # --help, or tyro's own usage error
     return int(e.code or 0)
-  if not data_dir:
-    raise UserError("--data DIR is required (a folder with offline.hdf5 and expert.hdf5)")
-  if not out:
-    raise UserError("--out RUN is required (the run folder)")
+  cmd.validate()
+  fit_dataset(cmd.data, cmd.out, cmd.cfg, config_name=cmd.config, progress=cmd.progress)
+  return 0
+
+
+def fit_dataset(data: str | os.PathLike, out: str | os.PathLike, config: str | DOIConfig = "default", *,
+                config_name: str | None = None, progress: bool = True, num_devices: int | None = None,
+                stop_after: int | None = None, **overrides) -> dict:
+  """Trains (or resumes) DOI on the dataset folder `data` into the run folder `out`: `doi train` from Python.
+
+  config: a named config (`"default"`, `"paper"`) or a DOIConfig; `overrides` replace its fields
+  (`fit_dataset("data/default", "runs/x", "paper", epsilon=(0, 1), outer_steps=50)`). Everything is checked
+  first (UserError, nothing written); a run folder holding another run is refused, the same run resumes.
+  `config_name` records the name when `config` is an instance. Returns {"outer_step", "log_eta" [E, Z, N],
+  "log_eta_expert" [N], "states"} of the end (`stop_after`: stop once that many outer steps are saved).
+  """
+  name, cfg = configs.resolve(NAMED, config, overrides)
   cfg.validate()
   check_out_folder(out)  # before the dataset is read: a path through a file fails at once
   maybe_initialize_distributed()
   from doi_jax.dataset import load_pair
-  offline, expert = load_pair(data_dir)
-  fit(cfg, offline, expert, Path(out), config_name=config_name, data_dir=data_dir)
-  return 0
+  offline, expert = load_pair(data)
+  return fit(cfg, offline, expert, Path(out), config_name=name or config_name, data_dir=str(data),
+             num_devices=num_devices, stop_after=stop_after, progress=progress)
 
 
 def run_record(cfg: DOIConfig, offline, config_name: str | None, data_dir: str | None) -> dict:
+  """config.json without its provenance: what a resume compares is `config` and `dataset`."""
   return {"config": configs.to_dict(cfg), "dataset": _dataset_summary(offline),
           "config_name": config_name, "data": str(Path(data_dir).resolve()) if data_dir else None,
           "format_version": 1}
@@ -145,61 +175,17 @@ def check_run_dir(run_dir: Path, record: dict) -> bool:
       raise ValueError("not a JSON object")
   except (OSError, ValueError) as e:
     raise UserError(f"{cfg_path}: unreadable ({e}); use a fresh --out folder") from None
-  diffs = _diff({"config": record["config"], "dataset": record["dataset"]},
-                {"config": old.get("config"), "dataset": old.get("dataset")})
+  diffs = runs.config_diff({"config": record["config"], "dataset": record["dataset"]},
+                           {"config": old.get("config"), "dataset": old.get("dataset")}, where="RUN")
   if diffs:
     raise UserError(f"--out {str(run_dir)!r} holds another run (config.json differs: "
                     + "; ".join(diffs[:8]) + "); choose another --out or repeat that run's options")
   return True
 
 
-class _Checkpoints:
-  """orbax CheckpointManager over RUN/checkpoints (synchronous: a returned save is on disk).
-
-  read_only: for looking and restoring; creates and changes nothing (the folder must exist).
-  """
-
-  def __init__(self, path: Path, keep: int, read_only: bool = False):
-    import logging
-    import orbax.checkpoint as ocp
-    self.ocp = ocp
-    absl = logging.getLogger("absl")  # read_only makes orbax log two warnings that mean nothing here
-    level = absl.level
-    absl.setLevel(max(level, logging.ERROR) if read_only else level)
-    try:
-      if read_only:
-        options = ocp.CheckpointManagerOptions(read_only=True, create=False)
-      else:
-        options = ocp.CheckpointManagerOptions(max_to_keep=keep, enable_async_checkpointing=False, create=True)
-      self.mngr = ocp.CheckpointManager(path.resolve(), options=options)
-    finally:
-      absl.setLevel(level)
-
-  def latest(self) -> int | None:
-    return self.mngr.latest_step()
-
-  def save(self, step: int, tree: Any) -> None:
-    self.mngr.save(step, args=self.ocp.args.StandardSave(tree), force=True)
-    self.mngr.wait_until_finished()
-
-  def restore(self, step: int, target: Any) -> Any:
-    return self.mngr.restore(step, args=self.ocp.args.StandardRestore(target))
-
-  def close(self) -> None:
-    self.mngr.close()
-
-
 def _latest_checkpoint(path: Path) -> int | None:
   """The last finished step saved in `path` (RUN/checkpoints), None if there is none. Reads only."""
-  if not os.path.lexists(path):
-    return None
-  if not path.is_dir():
-    raise UserError(f"{path}: not a folder; use a fresh --out folder")
-  ckpt = _Checkpoints(path, 1, read_only=True)
-  try:
-    return ckpt.latest()
-  finally:
-    ckpt.close()
+  return runs.latest_checkpoint(path, hint="use a fresh --out folder")
 
 
 def _to_host(tree: Any) -> Any:
@@ -253,16 +239,24 @@ def _first_nonfinite_precompute(metrics: dict[str, np.ndarray]) -> tuple[int, st
 def fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name: str | None = None,
         data_dir: str | None = None, num_devices: int | None = None,
         stop_after: int | None = None, progress: bool = True) -> dict:
-  """Trains (or resumes) a run in `run_dir`. Returns {"outer_step", "log_eta", ...} of the end.
+  """Trains (or resumes) a run in `run_dir` on loaded datasets (`fit_dataset` reads a folder).
 
-  stop_after: stop (as if killed) once this many outer steps are checkpointed (tests).
+  Returns {"outer_step", "log_eta", ...} of the end. stop_after: stop (as if killed) once this many outer steps
+  are checkpointed (tests). The device work runs under `jax.default_matmul_precision(cfg.matmul_precision)`.
   """
   import jax
+  cfg.validate()
+  with jax.default_matmul_precision(cfg.matmul_precision):
+    return _fit(cfg, offline, expert, Path(run_dir), config_name=config_name, data_dir=data_dir,
+                num_devices=num_devices, stop_after=stop_after, progress=progress)
+
+
+def _fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name, data_dir, num_devices, stop_after,
+         progress) -> dict:
+  import jax
   import jax.numpy as jnp
-  jax.config.update("jax_default_matmul_precision", cfg.matmul_precision)
   from doi_jax.doi.trainer import Normalizer, get_trainer, make_mesh, put_data, stack
 
-  cfg.validate()
   if cfg.batch_size > offline.num_rows:
     raise UserError(f"--batch-size {cfg.batch_size}: larger than the dataset ({offline.num_rows} rows in "
                     f"{offline.path})")
@@ -286,12 +280,13 @@ def fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name: str | No
 
   t0 = time.time()
   if resume:
-    ckpt = _Checkpoints(run_dir / "checkpoints", cfg.keep_checkpoints)
+    ckpt = runs.Checkpoints(run_dir / "checkpoints", cfg.keep_checkpoints)
     latest = ckpt.latest()
     tree = ckpt.restore(latest, target())
     expert_state, states, step = tree["expert"], tree["doi"], int(tree["outer_step"])
     log_eta_e = tr.expert_log_ratios_jit(expert_state, data)
-    _truncate_metrics(run_dir / "metrics.jsonl", step)
+    if is_main:
+      runs.truncate_log(run_dir / "metrics.jsonl", "outer_step", step)
   else:
     expert_state, pre_metrics, log_eta_e = tr.precompute_jit(pre_key, data)
     pre_metrics = _to_host(pre_metrics)
@@ -309,12 +304,12 @@ def fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name: str | No
     if is_main:
       for stale in ("metrics.jsonl", "ratios.npz"):
         (run_dir / stale).unlink(missing_ok=True)
-      write_json(run_dir / "config.json", record)
+      write_json(run_dir / "config.json", runs.with_provenance(record))
       write_json(run_dir / "precompute.json", {
           "seconds": time.time() - t0,
           **{k: {"first": float(v[0]), "last": float(v[-1]),
                  "last_10pct_mean": float(v[-max(1, len(v) // 10):].mean())} for k, v in pre_metrics.items()}})
-    ckpt = _Checkpoints(run_dir / "checkpoints", cfg.keep_checkpoints)
+    ckpt = runs.Checkpoints(run_dir / "checkpoints", cfg.keep_checkpoints)
     ckpt.save(0, {"expert": expert_state, "doi": states, "outer_step": jnp.int32(0),
                   "obs_mean": jnp.asarray(norm.mean), "obs_std": jnp.asarray(norm.std)})
 
@@ -335,9 +330,9 @@ def fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name: str | No
             f"{run_dir / 'checkpoints'}")
       states = new_states
       for i in range(n):
-        rec = {"outer_step": step + i + 1, "epsilon": _json_floats(eps_arr),
-               "fixed_sigma": _json_floats(fs_arr), "time_s": time.time() - t0}
-        rec.update({k: _json_floats(v[:, i]) for k, v in m.items()})
+        rec = {"outer_step": step + i + 1, "epsilon": runs.json_floats(eps_arr),
+               "fixed_sigma": runs.json_floats(fs_arr), "time_s": time.time() - t0}
+        rec.update({k: runs.json_floats(v[:, i]) for k, v in m.items()})
         if writer:
           writer.write(rec)
         if tb:
@@ -365,17 +360,6 @@ def fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name: str | No
                eta=np.exp(log_eta).astype(np.float32))
   return {"outer_step": step, "log_eta": log_eta, "log_eta_expert": _to_host(log_eta_e),
           "states": states}
-
-
-def _truncate_metrics(path: Path, step: int) -> None:
-  """Drops records logged after the checkpoint we resume from (a kill between log and save)."""
-  if not path.exists():
-    return
-  lines = [l for l in path.read_text().splitlines() if l.strip()]
-  keep = [l for l in lines if json.loads(l).get("outer_step", 0) <= step]
-  if len(keep) != len(lines):
-    with atomic_path(path) as tmp:
-      tmp.write_text("".join(l + "\n" for l in keep))
 
 
 def _tb(path: Path):
@@ -429,10 +413,14 @@ class TrainedRun:
 
 
 def load_run(run_dir: str | os.PathLike) -> TrainedRun:
-  """Loads RUN/config.json and the latest checkpoint; UserError if either is missing."""
+  """Loads RUN/config.json and the latest checkpoint; UserError if either is missing.
+
+  The policies are `doi_jax.doi.inference`'s pure functions of the restored parameters and observation statistics
+  (`make_inference_fn`); the Trainer is built only for the layout of the checkpoint it restores into.
+  """
   import jax
   import jax.numpy as jnp
-  from doi_jax.doi.networks import tanh_gaussian_sample
+  from doi_jax.doi.inference import make_expert_inference_fn, make_inference_fn
   from doi_jax.doi.trainer import Trainer, make_mesh, stack
 
   run_dir = Path(run_dir)
@@ -449,8 +437,6 @@ def load_run(run_dir: str | os.PathLike) -> TrainedRun:
     raise UserError(f"{cfg_path}: unreadable ({type(e).__name__}: {e})") from None
   if _latest_checkpoint(run_dir / "checkpoints") is None:
     raise UserError(f"{run_dir / 'checkpoints'}: no checkpoint yet; run `doi train` first")
-  ckpt = _Checkpoints(run_dir / "checkpoints", cfg.keep_checkpoints, read_only=True)
-  latest = ckpt.latest()
   eps, fs = cfg.sweep()
   tr = Trainer(dataclasses.replace(cfg, batch_size=1), ds["obs_dim"], ds["act_dim"],
                len(ds["projection"]), ds["num_rows"], make_mesh(1))
@@ -458,26 +444,15 @@ def load_run(run_dir: str | os.PathLike) -> TrainedRun:
   target = {"expert": tr.init_expert(k), "doi": stack(tr.init_doi(k), len(eps)),
             "outer_step": jnp.int32(0), "obs_mean": jnp.zeros(ds["obs_dim"]),
             "obs_std": jnp.ones(ds["obs_dim"])}
-  tree = ckpt.restore(latest, target)
-  ckpt.close()
+  with runs.Checkpoints(run_dir / "checkpoints", read_only=True) as ckpt:
+    tree = ckpt.restore(ckpt.latest(), target)
   mean, std = tree["obs_mean"], tree["obs_std"]
-  pol_params, exp_params = tree["doi"].policy.params, tree["expert"].policy.params
-  net, z = tr.policy_net, cfg.num_skills
-
-  def policy_apply(obs, eps_index, skill, key=None):
-    obs = jnp.asarray(obs, jnp.float32)
-    params = jax.tree.map(lambda x: x[eps_index], pol_params)
-    onehot = jnp.broadcast_to(jax.nn.one_hot(skill, z, dtype=obs.dtype), obs.shape[:-1] + (z,))
-    m, s = net.apply(params, (obs - mean) / std, onehot)
-    return tanh_gaussian_sample(m, s, key)
-
-  def expert_apply(obs, key=None):
-    obs = jnp.asarray(obs, jnp.float32)
-    m, s = net.apply(exp_params, (obs - mean) / std, jnp.ones(obs.shape[:-1] + (1,), obs.dtype))
-    return tanh_gaussian_sample(m, s, key)
-
+  policy_apply = make_inference_fn(tree["doi"].policy.params, mean, std, act_dim=ds["act_dim"],
+                                   hidden=cfg.policy_hidden, num_skills=cfg.num_skills)
+  expert_apply = make_expert_inference_fn(tree["expert"].policy.params, mean, std, act_dim=ds["act_dim"],
+                                          hidden=cfg.policy_hidden)
   return TrainedRun(run_dir=run_dir, config=cfg, epsilons=np.asarray(eps, np.float32),
-                    fixed_sigma=np.asarray(fs, np.float32), num_skills=z, obs_dim=ds["obs_dim"],
+                    fixed_sigma=np.asarray(fs, np.float32), num_skills=cfg.num_skills, obs_dim=ds["obs_dim"],
                     act_dim=ds["act_dim"], env_name=ds.get("env"),
                     projection=np.asarray(ds["projection"]), outer_step=int(tree["outer_step"]),
                     obs_mean=np.asarray(mean), obs_std=np.asarray(std), policy_apply=policy_apply,

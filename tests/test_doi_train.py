@@ -66,11 +66,11 @@ def _records(run: Path) -> list[dict]:
 def tiny_trainer(pair):
   from doi_jax.doi.trainer import Normalizer, get_trainer, make_mesh, put_data
   off, ex = pair
-  jax.config.update("jax_default_matmul_precision", TINY_CFG.matmul_precision)  # as `fit` does
   mesh = make_mesh(1)
   data = put_data(off, ex, off.projection, Normalizer.fit(off.observations), mesh)
   tr = get_trainer(TINY_CFG, off.obs_dim, off.act_dim, len(off.projection), off.num_rows, mesh)
-  _, _, log_eta_e = tr.precompute_jit(jax.random.PRNGKey(0), data)
+  with jax.default_matmul_precision(TINY_CFG.matmul_precision):  # as `fit` does
+    _, _, log_eta_e = tr.precompute_jit(jax.random.PRNGKey(0), data)
   return tr, data, log_eta_e
 
 

@@ -390,13 +390,8 @@ def _scalars(prefix: str, value) -> dict[str, float]:
 
 def _truncate_log(path: Path, iteration: int) -> None:
   """Drops records past `iteration` (logged after the checkpoint a resumed run restarts from)."""
-  if not path.exists():
-    return
-  from doi_jax.fileio import atomic_path
-  keep = [line for line in path.read_text().splitlines()
-          if line.strip() and json.loads(line).get("iteration", 0) <= iteration]
-  with atomic_path(path) as tmp:
-    tmp.write_text("".join(line + "\n" for line in keep))
+  from doi_jax import runs
+  runs.truncate_log(path, "iteration", iteration)
 
 
 def train(env, cfg: DominoConfig, out_dir, progress: bool = True, stop_after: int | None = None) -> Trainer:
@@ -407,6 +402,7 @@ def train(env, cfg: DominoConfig, out_dir, progress: bool = True, stop_after: in
   """
   from tensorboardX import SummaryWriter
   from tqdm import tqdm
+  from doi_jax import runs
   from doi_jax.fileio import JsonlWriter, write_json
 
   out = Path(out_dir)
@@ -456,8 +452,8 @@ def train(env, cfg: DominoConfig, out_dir, progress: bool = True, stop_after: in
           continue
         rec = {"iteration": it, "env_steps": it * steps_per_iter, "steps_per_s": sps, "time": time.time()}
         # NaN (no episode of a skill ended in this iteration) is logged as null / skipped.
-        rec.update({k: np.where(np.isfinite(v[i]), v[i], np.nan).tolist() for k, v in metrics.items()})
-        writer.write(json.loads(json.dumps(rec).replace("NaN", "null")))
+        rec.update({k: runs.json_floats(v[i]) for k, v in metrics.items()})
+        writer.write(rec)
         for k, v in metrics.items():
           for name, x in _scalars(k, v[i]).items():
             if math.isfinite(x):

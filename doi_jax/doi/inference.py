@@ -1,0 +1,57 @@
+"""Inference functions of trained DOI policies: pure JAX `(obs, ...) -> action` from parameters and the observation
+statistics, next to the networks (cf. brax's `make_inference_fn`).
+
+    act = make_inference_fn(policy_params, obs_mean, obs_std, act_dim=A, hidden=cfg.policy_hidden,
+                            num_skills=cfg.num_skills)
+    act(obs [..., D], eps_index, skill, key=None) -> actions [..., A] in (-1, 1)
+
+`policy_params` are the skill-conditioned policies of a sweep, stacked on a leading [E] axis (one per ε or fixed σ,
+as in a `doi train` checkpoint: `tree["doi"].policy.params`); `eps_index` picks one, `skill` (an int or an int
+array broadcasting against obs[..., 0]) the skill z. `key=None` acts deterministically (tanh of the mean), a key
+samples. `make_expert_inference_fn` is the same for the SMODICE expert π_E (one skill, no sweep axis). Both jit,
+vmap and grad like any JAX function; they read nothing but their arguments and what they close over.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+
+from doi_jax.doi.networks import TanhGaussianPolicy, tanh_gaussian_sample
+
+
+def policy_network(act_dim: int, hidden: Sequence[int]) -> TanhGaussianPolicy:
+  """π(a|s,z) of `doi train` (and π_E, with one skill): the module the trainer builds from `policy_hidden`."""
+  return TanhGaussianPolicy(act_dim, tuple(hidden))
+
+
+def make_inference_fn(policy_params: Any, obs_mean, obs_std, *, act_dim: int, hidden: Sequence[int],
+                      num_skills: int) -> Callable:
+  """`(obs [..., D], eps_index, skill, key=None) -> actions [..., A]` of the sweep's skill policies."""
+  net = policy_network(act_dim, hidden)
+  mean, std = jnp.asarray(obs_mean, jnp.float32), jnp.asarray(obs_std, jnp.float32)
+
+  def policy_apply(obs, eps_index, skill, key=None):
+    obs = jnp.asarray(obs, jnp.float32)
+    params = jax.tree.map(lambda x: x[eps_index], policy_params)
+    onehot = jnp.broadcast_to(jax.nn.one_hot(skill, num_skills, dtype=obs.dtype), obs.shape[:-1] + (num_skills,))
+    m, s = net.apply(params, (obs - mean) / std, onehot)
+    return tanh_gaussian_sample(m, s, key)
+
+  return policy_apply
+
+
+def make_expert_inference_fn(expert_params: Any, obs_mean, obs_std, *, act_dim: int,
+                             hidden: Sequence[int]) -> Callable:
+  """`(obs [..., D], key=None) -> actions [..., A]` of the SMODICE expert π_E."""
+  net = policy_network(act_dim, hidden)
+  mean, std = jnp.asarray(obs_mean, jnp.float32), jnp.asarray(obs_std, jnp.float32)
+
+  def expert_apply(obs, key=None):
+    obs = jnp.asarray(obs, jnp.float32)
+    m, s = net.apply(expert_params, (obs - mean) / std, jnp.ones(obs.shape[:-1] + (1,), obs.dtype))
+    return tanh_gaussian_sample(m, s, key)
+
+  return expert_apply

@@ -1,0 +1,139 @@
+"""The run-folder toolkit shared by `doi train`, `doi collect` and the DOMINO trainer's host loop.
+
+One implementation of each thing a resumable output folder needs (cf. brax/training/checkpoint.py, shared by every
+agent there):
+
+- `Checkpoints`: an orbax CheckpointManager over a folder, synchronous (a returned save is on disk), or read-only
+  for looking and restoring; `latest_checkpoint(path)` reads the last finished step without creating anything.
+- `truncate_log(path, key, last)`: a resumed run drops the metrics.jsonl records logged after the checkpoint it
+  resumes from (a kill between writing the log and saving the checkpoint), and a torn last line.
+- `json_floats(x)`: numbers for a strict-JSON log: NaN and ±inf become null.
+- `config_diff(now, before)`: the fields in which two JSON records differ, as one readable line each; `comparable`
+  drops the keys that a resume must ignore (`provenance`: where and with what the run was made).
+- `with_provenance(record)`: the record plus `provenance` (doi_jax.provenance.provenance(): package version, git
+  commit, JAX version, devices).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from doi_jax.errors import UserError
+from doi_jax.fileio import atomic_path
+
+PROVENANCE_KEY = "provenance"
+IGNORED_ON_RESUME = (PROVENANCE_KEY,)
+"""Record keys that may differ between a run and its resumption (another machine, a later commit)."""
+
+
+# ------------------------------------------------------------------------------- checkpoints
+class Checkpoints:
+  """orbax CheckpointManager over `path` (synchronous: a returned save is on disk).
+
+  read_only: for looking and restoring; creates and changes nothing (the folder must exist).
+  """
+
+  def __init__(self, path: Path, keep: int | None = None, read_only: bool = False):
+    import orbax.checkpoint as ocp
+    self.ocp = ocp
+    absl = logging.getLogger("absl")  # read_only makes orbax log two warnings that mean nothing here
+    level = absl.level
+    absl.setLevel(max(level, logging.ERROR) if read_only else level)
+    try:
+      if read_only:
+        options = ocp.CheckpointManagerOptions(read_only=True, create=False)
+      else:
+        options = ocp.CheckpointManagerOptions(max_to_keep=keep, enable_async_checkpointing=False, create=True)
+      self.mngr = ocp.CheckpointManager(Path(path).resolve(), options=options)
+    finally:
+      absl.setLevel(level)
+
+  def latest(self) -> int | None:
+    return self.mngr.latest_step()
+
+  def save(self, step: int, tree: Any) -> None:
+    self.mngr.save(step, args=self.ocp.args.StandardSave(tree), force=True)
+    self.mngr.wait_until_finished()
+
+  def restore(self, step: int, target: Any) -> Any:
+    return self.mngr.restore(step, args=self.ocp.args.StandardRestore(target))
+
+  def close(self) -> None:
+    self.mngr.close()
+
+  def __enter__(self) -> "Checkpoints":
+    return self
+
+  def __exit__(self, *exc) -> None:
+    self.close()
+
+
+def latest_checkpoint(path: Path, hint: str = "use a fresh --out folder") -> int | None:
+  """The last finished step saved in `path`, None if there is none (or no `path`). Reads only.
+
+  UserError if `path` exists but is not a folder (`hint` says what to do)."""
+  path = Path(path)
+  if not os.path.lexists(path):
+    return None
+  if not path.is_dir():
+    raise UserError(f"{path}: not a folder; {hint}")
+  with Checkpoints(path, read_only=True) as ckpt:
+    return ckpt.latest()
+
+
+# ------------------------------------------------------------------------------- metrics logs
+def truncate_log(path: Path, key: str, last: int) -> None:
+  """Drops the records of the JSON-lines log `path` whose `key` is beyond `last` (logged after the checkpoint that
+  a resumed run restarts from), and a line that does not parse (torn by a kill while it was written). Atomic; the
+  file is left alone when nothing goes."""
+  path = Path(path)
+  if not path.exists():
+    return
+  lines = [line for line in path.read_text().splitlines() if line.strip()]
+  keep = []
+  for line in lines:
+    try:
+      rec = json.loads(line)
+    except json.JSONDecodeError:
+      continue
+    if isinstance(rec, dict) and rec.get(key, 0) <= last:
+      keep.append(line)
+  if len(keep) != len(lines):
+    with atomic_path(path) as tmp:
+      tmp.write_text("".join(line + "\n" for line in keep))
+
+
+def json_floats(x) -> Any:
+  """An array or number as JSON numbers (float64 lists), non-finite values (NaN, ±inf) as None: strict JSON."""
+  arr = np.asarray(x, np.float64)
+  if arr.ndim == 0:
+    return float(arr) if np.isfinite(arr) else None
+  return np.where(np.isfinite(arr), arr, None).tolist()
+
+
+# ------------------------------------------------------------------------------- records
+def comparable(record: Mapping[str, Any], ignore: tuple[str, ...] = IGNORED_ON_RESUME) -> dict:
+  """`record` without the keys that a resume ignores."""
+  return {k: v for k, v in record.items() if k not in ignore}
+
+
+def config_diff(now: Any, before: Any, where: str = "RUN", prefix: str = "") -> list[str]:
+  """'field: BEFORE in WHERE, NOW now' for every (nested, dotted) field in which two JSON records differ."""
+  if isinstance(now, Mapping) and isinstance(before, Mapping):
+    out = []
+    for k in sorted(set(now) | set(before)):
+      out += config_diff(now.get(k, "<absent>"), before.get(k, "<absent>"), where, f"{prefix}{k}.")
+    return out
+  return [] if now == before else [f"{prefix[:-1]}: {before!r} in {where}, {now!r} now"]
+
+
+def with_provenance(record: Mapping[str, Any]) -> dict:
+  """`record` plus `provenance`: where and with what it was made (ignored when a run resumes)."""
+  from doi_jax.provenance import provenance
+  return {**record, PROVENANCE_KEY: provenance()}
