@@ -12,7 +12,7 @@ import h5py
 import numpy as np
 import pytest
 
-from doi_jax import dataset, evaluate, train
+from doi_jax import dataset, train
 from doi_jax.cli import main as cli_main
 from doi_jax.doi.config import DEFAULT
 from doi_jax.errors import UserError
@@ -80,7 +80,8 @@ def test_eval_out_that_is_a_file_is_refused_before_the_simulation(tmp_path, caps
 
   def no_simulation(*a, **k):
     raise AssertionError("evaluate_run ran before --out was checked")
-  monkeypatch.setattr(evaluate, "evaluate_run", no_simulation)
+  from doi_jax.evaluation import command
+  monkeypatch.setattr(command, "evaluate_run", no_simulation)
   out = tmp_path / "report.txt"
   out.write_text("keep me")
   before = _tree(tmp_path)
