@@ -7,10 +7,10 @@
 
 DIR/ gets collect.json (the resolved config's fields, plus `provenance`: package version, git
 commit, JAX, devices; a resumed collection ignores it), training/ (orbax checkpoints,
-metrics.jsonl, tb/), offline.hdf5 and expert.hdf5 (DATASET.md layout, written through
-`DatasetWriter`).
+metrics.jsonl, tb/), offline.hdf5 and expert.hdf5 (the D4RL layout of doi_jax/dataset.py, written
+through `DatasetWriter`). With `domino_checkpoints`, training/ is a copy of a finished training folder.
 
-Offline data (ALGORITHM.md "Data collection"): a mixture over the training checkpoints in order
+Offline data (the DOI paper's Supplementary C): a mixture over the training checkpoints in order
 (1/2, 1/4, 1/8, 1/16, 1/32, 1/32 of the non-expert rows), all skills of each, stochastic actions,
 plus 1/160 of the rows from the expert. Expert = the deterministic target skill 0 of the last
 checkpoint. Fixed command (1, 0, 0), domain randomisation on.
