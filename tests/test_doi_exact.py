@@ -20,7 +20,8 @@ from scipy.optimize import minimize
 
 from doi_jax.doi import classifier, dice, lagrange
 from doi_jax.doi.config import DEFAULT
-from doi_jax.doi.networks import Classifier, SkillValues, init_learner
+from doi_jax.doi.networks import Classifier, SkillValues
+from doi_jax.nets import init_learner
 
 S, A, GAMMA = 5, 2, 0.9
 
@@ -107,7 +108,7 @@ def test_phase1_matches_exact_kl_occupancy_ratios(mdp, solved):
   np.testing.assert_allclose(np.exp(log_eta).mean(axis=1), 1.0, atol=1e-5)  # normalised to mean 1
 
 
-def test_phi_equals_exact_kl_between_implied_occupancies(mdp, solved):
+def test_phi_equals_exact_kl_between_implied_occupancies(solved):
   exact, log_eta = solved
   phi = np.asarray(lagrange.kl_estimate(jnp.asarray(log_eta[:2]), jnp.asarray(log_eta[2])))
   kl = np.sum(exact[:2] * np.log(exact[:2] / exact[2]), axis=1)

@@ -143,3 +143,24 @@ def test_resume_from_the_portable_checkpoint_alone(short_training, tmp_path):
   tr = trainer.train(env, cfg, out, progress=False)
   assert (out / "done.json").exists()
   assert len(trainer.load_policies(tr, out, cfg.checkpoint_iters)) == len(cfg.checkpoint_iters)
+
+
+def test_feature_count_comes_from_the_env_and_parameter_paths_stay():
+  # The successor features take their size from the env's info["phi"] (7 for Solo12 and the
+  # fake env); the actor's parameter paths are those of the saved checkpoints.
+  from doi_jax.domino.testing import FakeLocomotion
+
+  class FewFeatures(FakeLocomotion):
+    def _info(self, *args):
+      info = super()._info(*args)
+      return {**info, "phi": info["phi"][:3]}
+
+  cfg = NAMED["smoke"].domino
+  for env, f in [(trainer.make_env("fake", (1.0, 0.0, 0.0), 20), 7), (FewFeatures(episode_length=20), 3)]:
+    tr = trainer.Trainer(env, cfg)
+    state = jax.eval_shape(tr.init, jax.random.PRNGKey(0))
+    assert state.sf.psi.shape == (cfg.num_skills, f)
+    jax.eval_shape(tr.iteration, state)
+  actor = state.params["actor"]["params"]
+  assert sorted(actor) == ["MLP_0", "log_std"]
+  assert sorted(actor["MLP_0"]) == [f"Dense_{i}" for i in range(len(cfg.hidden_sizes) + 1)]

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from doi_jax.doi.networks import Learner, gradient_step
+from doi_jax.nets import Learner, gradient_step
 
 
 def classifier_loss(params, apply: Callable, expert_x: jax.Array, offline_x: jax.Array,

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from doi_jax.doi.networks import Learner, gradient_step
+from doi_jax.nets import Learner, gradient_step
 
 
 def log_mean_exp(x: jax.Array, mask: jax.Array | None = None) -> jax.Array:

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from doi_jax.doi.networks import Learner, gradient_step
+from doi_jax.nets import Learner, gradient_step
 
 # log q̄ is floored here so that (1 − σ)·reward stays finite when σ = 1 and q̄ underflows.
 LOG_Q_FLOOR = -30.0

@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from doi_jax.doi.networks import Learner, gradient_step
+from doi_jax.nets import Learner, gradient_step
 
 
 def sigma(mu: jax.Array, fixed_sigma: jax.Array) -> jax.Array:

@@ -2,7 +2,8 @@
 
 With η_z = d_z/d_O, the weighted log-likelihood under D_O equals the log-likelihood under the
 skill's occupancy d_z (Lemma B.3), so this fits π_z to the actions d_z takes. SMODICE's clamps
-(mean ±7.24, log-std [−5, 2], atanh at 1 − 1e-6) and the tanh Jacobian are in networks.py.
+(mean ±7.24, log-std [−5, 2]) are in doi/networks.py; atanh's (1 − 1e-6) and the tanh Jacobian
+in nets.py.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from doi_jax.doi.networks import Learner, gradient_step, tanh_gaussian_log_prob
+from doi_jax.nets import Learner, gradient_step, tanh_gaussian_log_prob
 
 
 def skill_log_probs(params, apply: Callable, obs: jax.Array, actions: jax.Array,

@@ -36,8 +36,8 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 from doi_jax.doi import classifier, dice, discriminator, lagrange, policy
 from doi_jax.doi.config import DOIConfig
-from doi_jax.doi.networks import (Classifier, DiscriminatorEnsemble, Learner, SkillValues,
-                                  TanhGaussianPolicy, init_learner)
+from doi_jax.doi.networks import Classifier, DiscriminatorEnsemble, SkillValues, TanhGaussianPolicy
+from doi_jax.nets import Learner, init_learner
 
 
 class Data(struct.PyTreeNode):

@@ -13,6 +13,8 @@ import jax.numpy as jnp
 import optax
 from brax.training.acme import running_statistics
 
+from doi_jax import nets
+
 
 @flax.struct.dataclass
 class SFState:
@@ -107,19 +109,20 @@ def constraint_slack(v_bar, alpha: float):
 
 def lagrange_loss(logits, v_bar, alpha: float):
   """`Σ_{z≥1} σ(λ_z)·(v̄_z − α·v̄_0)`. Descending it raises σ(λ_z) (more task weight) when
-  skill z violates v̄_z ≥ α·v̄_0 and lowers it (more diversity) when z satisfies it."""
+  skill z violates v̄_z ≥ α·v̄_0 and lowers it (more diversity) when z satisfies it.
+  Returns (loss, {}) (the `nets.gradient_step` form)."""
   slack = jax.lax.stop_gradient(constraint_slack(v_bar, alpha))
-  return jnp.sum(jax.nn.sigmoid(logits[1:]) * slack)
+  return jnp.sum(jax.nn.sigmoid(logits[1:]) * slack), {}
 
 
 def update_lagrange(state: LagrangeState, returns, alpha: float, decay: float, lr: float,
                     clip: float) -> LagrangeState:
   """One step: v̄ ← EMA(per-skill extrinsic return `returns [K]`), then one Adam step on λ."""
   v_bar = jnp.where(state.count == 0, returns, decay * state.v_bar + (1.0 - decay) * returns)
-  grad = jax.grad(lagrange_loss)(state.logits, v_bar, alpha)
-  updates, opt_state = lagrange_optimizer(lr).update(grad, state.opt_state, state.logits)
-  logits = jnp.clip(optax.apply_updates(state.logits, updates), -clip, clip)
-  return LagrangeState(logits=logits, v_bar=v_bar, count=state.count + 1, opt_state=opt_state)
+  learner, _, _ = nets.gradient_step(nets.Learner(state.logits, state.opt_state), lagrange_optimizer(lr),
+                                     lagrange_loss, v_bar, alpha)
+  return LagrangeState(logits=jnp.clip(learner.params, -clip, clip), v_bar=v_bar, count=state.count + 1,
+                       opt_state=learner.opt_state)
 
 
 def extrinsic_weight(state: LagrangeState):

@@ -3,32 +3,19 @@
 The inputs are the normalised env observation with the one-hot skill appended. Actor and
 critic are separate MLPs (lab config: 512-256-128 ELU). The critic has two heads: the value of
 the extrinsic (task) reward and of the intrinsic (diversity) reward, which are mixed only in
-the advantages (DOMINO keeps them apart because their scales differ).
+the advantages (DOMINO keeps them apart because their scales differ). The MLP, the Gaussian
+log-density and the tanh log-Jacobian are the shared ones of `doi_jax/nets.py`.
 """
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from typing import Sequence
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-ACTIVATIONS: dict[str, Callable] = {"elu": nn.elu, "relu": nn.relu, "tanh": nn.tanh, "swish": nn.swish}
-
-
-class MLP(nn.Module):
-  hidden_sizes: Sequence[int]
-  out_size: int
-  activation: str = "elu"
-  out_scale: float = 1.0
-
-  @nn.compact
-  def __call__(self, x):
-    act = ACTIVATIONS[self.activation]
-    for h in self.hidden_sizes:
-      x = act(nn.Dense(h, kernel_init=nn.initializers.orthogonal(jnp.sqrt(2.0)))(x))
-    return nn.Dense(self.out_size, kernel_init=nn.initializers.orthogonal(self.out_scale))(x)
+from doi_jax.nets import MLP, tanh_log_det_jacobian
 
 
 class Actor(nn.Module):
@@ -69,20 +56,9 @@ def policy_input(obs_norm, skill, num_skills: int):
 # The env (and the dataset) gets a = tanh(u) or clip(u, -1, 1), always in [-1, 1].
 
 
-def gaussian_log_prob(u, mean, log_std):
-  """Diagonal Gaussian log-density of `u [..., A]`, summed over A."""
-  z = (u - mean) * jnp.exp(-log_std)
-  return jnp.sum(-0.5 * z * z - log_std - 0.5 * jnp.log(2.0 * jnp.pi), axis=-1)
-
-
 def gaussian_entropy(log_std):
   """Entropy of the pre-squash Gaussian (summed over A); used as the entropy bonus."""
   return jnp.sum(log_std + 0.5 * jnp.log(2.0 * jnp.pi * jnp.e), axis=-1)
-
-
-def tanh_log_det_jacobian(u):
-  """`Σ log(1 − tanh(u)²)` over the last axis, computed stably."""
-  return jnp.sum(2.0 * (jnp.log(2.0) - u - jax.nn.softplus(-2.0 * u)), axis=-1)
 
 
 def entropy(mean, log_std, noise, kind: str):

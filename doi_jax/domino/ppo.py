@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 from brax.training.acme import running_statistics
 
+from doi_jax import nets
 from doi_jax.domino import networks
 
 
@@ -87,7 +88,7 @@ def ppo_loss(params, normalizer, batch: Batch, actor, critic, num_skills: int, c
   x = networks.policy_input(normalize(normalizer, batch.obs, obs_clip), batch.skill, num_skills)
   mean, log_std = actor.apply(params["actor"], x)
   log_std = jnp.broadcast_to(log_std, mean.shape)
-  log_prob = networks.gaussian_log_prob(batch.u, mean, log_std)
+  log_prob = nets.gaussian_log_prob(batch.u, mean, log_std)
   ratio = jnp.exp(log_prob - batch.log_prob)
   adv = batch.advantage
   policy_loss = -jnp.mean(jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - clip_eps, 1 + clip_eps) * adv))
@@ -109,6 +110,10 @@ def ppo_loss(params, normalizer, batch: Batch, actor, critic, num_skills: int, c
 
 
 def adapt_lr(lr, kl, desired_kl: float, lo: float, hi: float):
-  """rsl_rl's KL-adaptive step size: ÷1.5 when KL > 2·target, ×1.5 when KL < target/2."""
+  """rsl_rl's KL-adaptive step size: ÷1.5 when KL > 2·target, ×1.5 when KL < target/2.
+
+  Not brax's `ppo.optimizer.adaptive_kl_learning_rate`: that one skips the increase when KL ≤ 0,
+  which the first minibatch of every iteration measures (the policy has not moved yet), so it
+  trains differently from rsl_rl, whose lab config DOMINO's hyper-parameters come from."""
   lr = jnp.where(kl > 2.0 * desired_kl, lr / 1.5, jnp.where(kl < 0.5 * desired_kl, lr * 1.5, lr))
   return jnp.clip(lr, lo, hi)

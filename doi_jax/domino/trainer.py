@@ -10,7 +10,8 @@ one jitted `lax.scan`; the host loop (`train`) only logs and checkpoints between
 Environments live on a 1-D device mesh ("envs"): the env state is sharded on its leading axis,
 everything else is replicated (works unchanged with one device).
 
-Shapes: T = unroll_length, E = num_envs, K = num_skills, D = obs size, A = action size, F = 7.
+Shapes: T = unroll_length, E = num_envs, K = num_skills, D = obs size, A = action size,
+F = feature count of the env (`state.info['phi']`).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import json
 import math
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import chex
 import flax.struct
@@ -30,6 +31,7 @@ import numpy as np
 import optax
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
+from doi_jax import nets
 from doi_jax.domino import diversity, networks, ppo
 from doi_jax.domino.config import DominoConfig
 from doi_jax.errors import UserError
@@ -166,12 +168,13 @@ class Trainer:
     k_actor, k_critic, k_env, k_state = jax.random.split(key, 4)
     x = jnp.zeros((1, self.obs_size + cfg.num_skills))
     params = {"actor": self.actor.init(k_actor, x), "critic": self.critic.init(k_critic, x)}
-    state = TrainState(
+    env = init_env_carry(self.env, k_env, cfg.num_envs)
+    num_features = env.state.info["phi"].shape[-1]
+    return TrainState(
         params=params, opt_state=self.optimizer.init(params), normalizer=ppo.init_normalizer(self.obs_size),
-        sf=diversity.init_sf(cfg.num_skills, 7),
+        sf=diversity.init_sf(cfg.num_skills, num_features),
         lagrange=diversity.init_lagrange(cfg.num_skills, cfg.lagrange_lr, cfg.lagrange_init),
-        env=init_env_carry(self.env, k_env, cfg.num_envs), key=k_state, iteration=jnp.zeros((), jnp.int32))
-    return state
+        env=env, key=k_state, iteration=jnp.zeros((), jnp.int32))
 
   def init_sharded(self, key) -> TrainState:
     abstract = jax.eval_shape(self.init, key)
@@ -194,7 +197,7 @@ class Trainer:
       mean, log_std = self.policy.dist(actor_params, normalizer, obs, skills)
       u = mean + jnp.exp(log_std) * jax.random.normal(k, mean.shape)
       env_carry, tr = step_autoreset(self.env, env_carry, networks.squash(u, cfg.action_dist), resets)
-      tr.update(obs=obs, u=u, mean=mean, log_prob=networks.gaussian_log_prob(u, mean, log_std))
+      tr.update(obs=obs, u=u, mean=mean, log_prob=nets.gaussian_log_prob(u, mean, log_std))
       return env_carry, tr
 
     env_carry, tr = jax.lax.scan(rollout_step, env_carry, jax.random.split(k_roll, cfg.unroll_length))
@@ -234,26 +237,25 @@ class Trainer:
     loss_fn = lambda p, b: ppo.ppo_loss(p, normalizer, b, self.actor, self.critic, K, cfg.clip_eps,
                                         cfg.value_clip, cfg.entropy_coef, cfg.value_coef, cfg.obs_clip,
                                         cfg.action_dist)
-    grad_fn = jax.grad(loss_fn, has_aux=True)
     mb = n // cfg.num_minibatches
 
-    def sgd_step(carry, batch):
-      params, opt_state = carry
-      grads, m = grad_fn(params, batch)
-      updates, opt_state = self.optimizer.update(grads, opt_state, params)
-      params = optax.apply_updates(params, updates)
+    def sgd_step(learner, batch):
+      learner, _, m = nets.gradient_step(learner, self.optimizer, loss_fn, batch)
       if cfg.adaptive_lr:
+        opt_state = learner.opt_state
         lr = ppo.adapt_lr(opt_state.hyperparams["learning_rate"], m["kl"], cfg.desired_kl, *cfg.lr_bounds)
-        opt_state = opt_state._replace(hyperparams={**opt_state.hyperparams, "learning_rate": lr})
-      return (params, opt_state), m
+        learner = learner.replace(opt_state=opt_state._replace(
+            hyperparams={**opt_state.hyperparams, "learning_rate": lr}))
+      return learner, m
 
     def epoch(carry, k):
       perm = jax.random.permutation(k, n)
       batches = jax.tree.map(lambda x: x[perm].reshape((cfg.num_minibatches, mb) + x.shape[1:]), data)
       return jax.lax.scan(sgd_step, carry, batches)
 
-    (params, opt_state), sgd_metrics = jax.lax.scan(
-        epoch, (state.params, state.opt_state), jax.random.split(k_sgd, cfg.num_epochs))
+    learner, sgd_metrics = jax.lax.scan(
+        epoch, nets.Learner(state.params, state.opt_state), jax.random.split(k_sgd, cfg.num_epochs))
+    params, opt_state = learner.params, learner.opt_state
 
     # Lagrange: v̄_z tracks the per-skill mean extrinsic reward per step (the average-reward
     # return; the constraint is a ratio, so its scale does not matter).
