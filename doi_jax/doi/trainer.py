@@ -231,10 +231,24 @@ class Trainer:
         policy=init_learner(self.policy_net.init(k3, d, jnp.zeros((1, 1))), self.tx["policy"]))
 
   def expert_reward(self, es: ExpertState, data: Data) -> jax.Array:
-    """R_E(s) = κ · classifier logit of Π(s) (κ = expert_reward_scale, 1 in SMODICE): [N]."""
+    """R_E(s) = κ · classifier logit of Π(s): [N]. κ = expert_reward_scale (1 in SMODICE), or with
+    expert_reward_gap > 0 the κ of `expert_reward_kappa`."""
     logit = self.over_dataset(lambda i: self.classifier_net.apply(es.classifier.params, data.proj[i]),
                               self.num_rows)
-    return self.cfg.expert_reward_scale * logit
+    return self.expert_reward_kappa(es, data, logit) * logit
+
+  def expert_reward_kappa(self, es: ExpertState, data: Data, logit: jax.Array) -> jax.Array:
+    """κ of R_E = κ · logit. With expert_reward_gap = g > 0: κ = g / (E_{D_E}[logit] − E_{s0 ∈ D_O}[logit]),
+    so that the expert's states are worth g nats more per step than the episode starts (docs/why_policies_walk.md:
+    at a start state shared by every behaviour, the KL-regularised optimum leaves it with a probability that
+    grows with this gap, and a deterministic policy walks off only for g ≳ 8). Falls back to expert_reward_scale
+    when the expert does not score above the starts. logit: [N] over D_O."""
+    cfg = self.cfg
+    if cfg.expert_reward_gap <= 0:
+      return jnp.asarray(cfg.expert_reward_scale, jnp.float32)
+    expert = jnp.mean(self.classifier_net.apply(es.classifier.params, data.expert_proj))
+    gap = expert - jnp.mean(logit[data.init_idx])
+    return jnp.where(gap > 1e-3, cfg.expert_reward_gap / jnp.maximum(gap, 1e-3), cfg.expert_reward_scale)
 
   def expert_log_ratios(self, es: ExpertState, data: Data) -> jax.Array:
     """log η_E [N], normalised over D_O."""
@@ -265,6 +279,9 @@ class Trainer:
                                 cfg.classifier_steps, with_index=True)
     es = es.replace(classifier=cls)
     r_e = self.expert_reward(es, data)
+    r_e_kappa = self.expert_reward_kappa(
+        es, data, self.over_dataset(lambda i: self.classifier_net.apply(es.classifier.params, data.proj[i]),
+                                    self.num_rows))
     val, m_val = self._scan_log(self.steps["expert_value"], es.value,
                                 lambda k: self.value_batch(data, k, lambda i: r_e[i][None]), k2,
                                 cfg.expert_value_steps)
@@ -277,6 +294,7 @@ class Trainer:
     pol, m_pol = self._scan_log(self.steps["policy"], es.policy, bc_batch, k3, cfg.expert_policy_steps)
     es = es.replace(policy=pol)
     metrics = {"classifier/loss": m_cls["loss"], "classifier/accuracy": m_cls["accuracy"],
+               "expert_reward/kappa": jnp.broadcast_to(r_e_kappa, m_cls["loss"].shape),
                "expert_value/loss": m_val["loss"], "expert_policy/loss": m_pol["loss"]}
     return es, metrics, log_eta_e
 

@@ -1,0 +1,110 @@
+"""Why a SMODICE expert can stand still: the KL optimum at a start state that every behaviour shares.
+
+Two states: rest R (where every episode starts) and walking W. At R a behaviour either stays
+(R → R) or goes (R → W); W continues (W → W). D_O: 250-step episodes, 13 % of them walk (go at
+t = 0, then walk), the rest stay at R throughout — so "go" is 1 row in ~1900 of the rows at R.
+The reward is −g/2 at R and +g/2 at W (g = the rest → walk gap of R_E, in nats).
+
+The KL-regularised occupancy d* = argmax E_d[R] − KL(d ‖ d_O) (what Phase 1 solves) puts most of
+its mass on W already for small g, but its policy at R, π*(go | R) = d*(R, go) / d*(R), stays
+tiny until g is large: a deterministic (mean) policy fitted by η-weighted BC stands at the start
+unless the reward separates rest from walking by ≳ 8 nats. The SMODICE classifier with
+λ_gp = 10 gives ≈ 2 nats on the Solo12 data (docs/why_policies_walk.md).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from doi_jax.doi import dice
+from doi_jax.doi.diagnostics import start_state_credit
+from doi_jax.doi.networks import SkillValues
+
+GAMMA, T, EPISODES, WALK_SHARE = 0.99, 250, 400, 0.13
+# Row kinds: (state, next state): stay (R, R), go (R, W), walk (W, W).
+KINDS = ((0, 0), (0, 1), (1, 1))
+
+
+def counts() -> np.ndarray:
+  return np.asarray(start_state_credit(0.0, WALK_SHARE, T, EPISODES, GAMMA)["row_counts"])
+
+
+def exact_go_share(gap: float) -> tuple[float, np.ndarray]:
+  """π*(go | R) of the primal optimum, and d*/d_O per row kind."""
+  out = start_state_credit(gap, WALK_SHARE, T, EPISODES, GAMMA)
+  return out["go_share"], np.asarray(out["ratios"])
+
+
+def phase1_go_share(gap: float, steps: int = 6000) -> tuple[float, np.ndarray]:
+  """The same problem through the project's Phase 1 (the KL dual, tabular V on one-hot states)."""
+  c = counts().astype(int)
+  eye = np.eye(2, dtype=np.float32)
+  s = np.concatenate([np.full(n, k[0]) for n, k in zip(c, KINDS)])
+  s2 = np.concatenate([np.full(n, k[1]) for n, k in zip(c, KINDS)])
+  reward = np.where(s == 0, -gap / 2, gap / 2).astype(np.float32)
+  net = SkillValues(1, hidden=())
+  tx = optax.adam(optax.cosine_decay_schedule(0.1, steps, alpha=1e-3))
+  batch = dict(obs=jnp.asarray(eye[s]), next_obs=jnp.asarray(eye[s2]), not_terminal=jnp.ones(len(s)),
+               init_obs=jnp.asarray(eye[[0]]), reward=jnp.asarray(reward)[None])
+  step = dice.make_step(net.apply, tx, GAMMA)
+
+  @jax.jit
+  def run(key):
+    from doi_jax.nets import init_learner
+    learner = init_learner(net.init(key, batch["obs"][:1]), tx)
+    learner, _ = jax.lax.scan(lambda l, _: (step(l, batch, None)[0], None), learner, None, length=steps)
+    _, (e, _) = dice.dual_loss(learner.params, net.apply, batch, GAMMA)
+    return dice.log_ratios(e, 30.0)[0]
+
+  eta = np.exp(np.asarray(run(jax.random.PRNGKey(0)), np.float64))
+  w = np.array([eta[:c[0]].mean(), eta[c[0]:c[0] + c[1]].mean(), eta[c[0] + c[1]:].mean()])
+  at_rest = eta[:c[0] + c[1]]
+  return float(at_rest[c[0]:].sum() / at_rest.sum()), w
+
+
+@pytest.mark.parametrize("gap", [2.0, 10.0])
+def test_phase1_gives_the_exact_policy_at_the_shared_start(gap):
+  exact, w_exact = exact_go_share(gap)
+  ours, w = phase1_go_share(gap)
+  np.testing.assert_allclose(w, w_exact, rtol=0.05)
+  assert ours == pytest.approx(exact, rel=0.1, abs=2e-3)
+
+
+def test_the_start_is_left_only_for_a_wide_reward_gap():
+  shares = {g: exact_go_share(g)[0] for g in (1.0, 2.0, 4.0, 8.0, 10.0)}
+  mass_on_walk = start_state_credit(2.0, WALK_SHARE, T, EPISODES, GAMMA)["walk_mass"]
+  # measured: π*(go | R) = 0.4 / 1.1 / 7 / 80 / 97 % while W holds half of d* already at 2 nats.
+  assert shares[2.0] < 0.02 and mass_on_walk > 0.4
+  assert shares[8.0] > 0.5 and shares[10.0] > 0.9
+  assert all(shares[a] < shares[b] for a, b in zip((1.0, 2.0, 4.0, 8.0), (2.0, 4.0, 8.0, 10.0)))
+
+
+def test_expert_reward_gap_sets_the_scale_of_the_expert_reward(tmp_path):
+  # With --expert-reward-gap g, R_E on D_E's states exceeds R_E on the episode starts by g nats.
+  from doi_jax.dataset import load_pair
+  from doi_jax.doi.config import DEFAULT
+  from doi_jax.doi.trainer import Normalizer, Trainer, make_mesh, put_data
+  from doi_jax.synthetic import write_synthetic
+  off, ex = load_pair(write_synthetic(tmp_path / "d", n_episodes=20, episode_length=20, seed=0))
+  cfg = dataclasses.replace(DEFAULT, classifier_steps=200, expert_value_steps=5, expert_policy_steps=5,
+                            expert_reward_gap=6.0, batch_size=64)
+  mesh = make_mesh(1)
+  norm = Normalizer.fit(off.observations)
+  data = put_data(off, ex, off.projection, norm, mesh)
+  tr = Trainer(cfg, off.obs_dim, off.act_dim, len(off.projection), off.num_rows, mesh)
+  es, metrics, _ = jax.jit(tr.precompute)(jax.random.PRNGKey(0), data)
+  r_e = np.asarray(tr.expert_reward(es, data))
+  r_expert = float(np.mean(np.asarray(tr.classifier_net.apply(es.classifier.params, data.expert_proj))))
+  kappa = float(np.asarray(metrics["expert_reward/kappa"])[-1])
+  starts = np.asarray(data.init_idx)
+  assert kappa * r_expert - r_e[starts].mean() == pytest.approx(6.0, rel=1e-4)
+  off_cfg = dataclasses.replace(cfg, expert_reward_gap=0.0)
+  tr0 = Trainer(off_cfg, off.obs_dim, off.act_dim, len(off.projection), off.num_rows, mesh)
+  logit = np.asarray(tr0.expert_reward(es, data))
+  np.testing.assert_allclose(r_e, kappa * logit, rtol=1e-5)
