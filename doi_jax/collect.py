@@ -123,10 +123,10 @@ def resolve_checkpoints(spec: str) -> Path:
     return shipped
   path = Path(spec).expanduser()
   if not path.is_dir():
-    raise UserError(f"domino_checkpoints {spec!r}: neither a shipped set (known: {', '.join(shipped_sets()) or 'none'})"
+    raise UserError(f"--domino-checkpoints {spec!r}: neither a shipped set (known: {', '.join(shipped_sets()) or 'none'})"
                     " nor a folder")
   if not (path / "done.json").is_file():
-    raise UserError(f"domino_checkpoints {spec!r}: {path / 'done.json'} missing — not a finished DOMINO training "
+    raise UserError(f"--domino-checkpoints {spec!r}: {path / 'done.json'} missing — not a finished DOMINO training "
                     "folder (the training/ folder of a `doi collect` output)")
   return path
 
@@ -139,7 +139,7 @@ def check_checkpoints(cfg) -> Path | None:
   have = {int(p.name) for p in (src / "policies").iterdir() if p.name.isdigit()} if (src / "policies").is_dir() else set()
   missing = [i for i in cfg.domino.checkpoint_iters if i not in have]
   if missing:
-    raise UserError(f"domino_checkpoints {cfg.domino_checkpoints!r}: {src / 'policies'} lacks iterations {missing} "
+    raise UserError(f"--domino-checkpoints {cfg.domino_checkpoints!r}: {src / 'policies'} lacks iterations {missing} "
                     f"of domino.checkpoint_iters (it has {sorted(have)})")
   return src
 
@@ -338,7 +338,7 @@ def collect(cfg, out, force: bool = False, progress: bool = True, *, stop_traini
     try:
       domino.load_policies(domino.Trainer(env, cfg.domino), src, cfg.domino.checkpoint_iters)
     except ValueError as e:
-      raise UserError(f"domino_checkpoints {cfg.domino_checkpoints!r}: its networks do not match this config's "
+      raise UserError(f"--domino-checkpoints {cfg.domino_checkpoints!r}: its networks do not match this config's "
                       f"domino.* fields (hidden_sizes, num_skills, activation): {str(e).splitlines()[0][:160]}")
   out = Path(out)
   prepare_out(out, cfg, force)
