@@ -233,9 +233,14 @@ class Trainer:
   def expert_reward(self, es: ExpertState, data: Data) -> jax.Array:
     """R_E(s) = κ · classifier logit of Π(s): [N]. κ = expert_reward_scale (1 in SMODICE), or with
     expert_reward_gap > 0 the κ of `expert_reward_kappa`."""
+    return self.expert_reward_and_kappa(es, data)[0]
+
+  def expert_reward_and_kappa(self, es: ExpertState, data: Data) -> tuple[jax.Array, jax.Array]:
+    """(R_E [N], κ []) from one pass of the classifier over D_O."""
     logit = self.over_dataset(lambda i: self.classifier_net.apply(es.classifier.params, data.proj[i]),
                               self.num_rows)
-    return self.expert_reward_kappa(es, data, logit) * logit
+    kappa = self.expert_reward_kappa(es, data, logit)
+    return kappa * logit, kappa
 
   def expert_reward_kappa(self, es: ExpertState, data: Data, logit: jax.Array) -> jax.Array:
     """κ of R_E = κ · logit. With expert_reward_gap = g > 0: κ = g / (E_{D_E}[logit] − E_{s0 ∈ D_O}[logit]),
@@ -278,10 +283,7 @@ class Trainer:
     cls, m_cls = self._scan_log(self.steps["classifier"], es.classifier, cls_batch, k1,
                                 cfg.classifier_steps, with_index=True)
     es = es.replace(classifier=cls)
-    r_e = self.expert_reward(es, data)
-    r_e_kappa = self.expert_reward_kappa(
-        es, data, self.over_dataset(lambda i: self.classifier_net.apply(es.classifier.params, data.proj[i]),
-                                    self.num_rows))
+    r_e, r_e_kappa = self.expert_reward_and_kappa(es, data)
     val, m_val = self._scan_log(self.steps["expert_value"], es.value,
                                 lambda k: self.value_batch(data, k, lambda i: r_e[i][None]), k2,
                                 cfg.expert_value_steps)
