@@ -18,6 +18,9 @@ Variants (any subset, in order):
   eta_gpW            η_E with the classifier's gradient-penalty weight λ_gp = W (e.g. eta_gp0)
   eta_vX             η_E with X × expert_value_steps (e.g. eta_v5)
   eta_late           η_E with zero weight on the checkpoints before the last two
+  eta_kK             η_E with the expert reward scaled, R_E = K·logit (e.g. eta_k8)
+  eta_gapG           η_E with --expert-reward-gap G (κ set so R_E on D_E exceeds R_E at the starts by G nats)
+                     (modifiers combine in this order: eta_gp0_k4_v5_late, eta_gap8_late)
   expert_rows        oracle: weight on infos/is_expert rows only (plain BC on the data's expert)
   last_checkpoint    oracle: weight on the last checkpoint's rows only (all its skills)
   uniform            plain BC on all of D_O
@@ -42,7 +45,8 @@ from doi_jax.fileio import write_json  # noqa: E402
 
 DEFAULT_VARIANTS = ("eta", "eta_gp0", "eta_late", "expert_rows", "last_checkpoint", "uniform",
                     "expert_rows+noprev")
-_ETA = re.compile(r"^eta(?:_gp(?P<gp>[0-9.]+)|_v(?P<v>[0-9.]+)|(?P<late>_late))?$")
+_ETA = re.compile(r"^eta(?:_gp(?P<gp>[0-9.]+))?(?:_k(?P<k>[0-9.]+))?(?:_gap(?P<gap>[0-9.]+))?"
+                  r"(?:_v(?P<v>[0-9.]+))?(?P<late>_late)?$")
 
 
 def parse_variant(name: str) -> dict:
@@ -50,12 +54,15 @@ def parse_variant(name: str) -> dict:
   base, _, flag = name.partition("+")
   if flag not in ("", "noprev"):
     raise UserError(f"--variants {name}: unknown modifier {flag!r} (known: noprev)")
-  out = {"name": name, "noprev": flag == "noprev", "gp": None, "vscale": 1.0, "late": False}
+  out = {"name": name, "noprev": flag == "noprev", "gp": None, "k": None, "gap": None, "vscale": 1.0,
+         "late": False}
   m = _ETA.match(base)
   if m:
     out["weights"] = "eta"
     out["gp"] = None if m["gp"] is None else float(m["gp"])
     out["vscale"] = 1.0 if m["v"] is None else float(m["v"])
+    out["k"] = None if m["k"] is None else float(m["k"])
+    out["gap"] = None if m["gap"] is None else float(m["gap"])
     out["late"] = m["late"] is not None
   elif base in ("expert_rows", "last_checkpoint", "uniform"):
     out["weights"] = base
@@ -137,25 +144,27 @@ def study(args, variants) -> int:
   # --- weights: one pre-compute per distinct (λ_gp, V_E steps) setting --------------------------------------
   eta_cache: dict[tuple, np.ndarray] = {}
 
-  def eta_of(gp, vscale):
-    key = (gp, vscale)
+  def eta_of(gp, vscale, k=None, gap=None):
+    key = (gp, vscale, k, gap)
     if key not in eta_cache:
       cfg = dataclasses.replace(base, gp_weight=base.gp_weight if gp is None else gp, seed=args.seed,
+                                expert_reward_scale=base.expert_reward_scale if k is None else k,
+                                expert_reward_gap=base.expert_reward_gap if gap is None else gap,
                                 expert_value_steps=max(1, int(round(base.expert_value_steps * vscale))),
                                 expert_policy_steps=1)
       tr = Trainer(cfg, off.obs_dim, off.act_dim, len(off.projection), off.num_rows, mesh)
       t0 = time.time()
       _, _, log_eta = jax.jit(tr.precompute)(jax.random.PRNGKey(args.seed), data)
       eta_cache[key] = np.exp(np.asarray(log_eta, np.float64))
-      print(f"pre-compute λ_gp {cfg.gp_weight:g}, V_E steps {cfg.expert_value_steps}: {time.time() - t0:.0f} s",
-            flush=True)
+      print(f"pre-compute λ_gp {cfg.gp_weight:g}, κ {cfg.expert_reward_scale:g}, gap {cfg.expert_reward_gap:g}, "
+            f"V_E steps {cfg.expert_value_steps}: {time.time() - t0:.0f} s", flush=True)
     return eta_cache[key]
 
   last_two = np.unique(ckpt)[-2:] if ckpt is not None else None
   weights = []
   for v in variants:
     if v["weights"] == "eta":
-      w = eta_of(v["gp"], v["vscale"]).copy()
+      w = eta_of(v["gp"], v["vscale"], v["k"], v["gap"]).copy()
       if v["late"]:
         w = w * np.isin(ckpt, last_two)
     elif v["weights"] == "expert_rows":
