@@ -1,4 +1,4 @@
-"""The `doi` command line: `doi collect`, `doi train`, `doi eval`.
+"""The `doi` command line: `doi collect`, `doi train`, `doi eval`, `doi convert`.
 
 Each sub-command lives in its own module with a `main(argv) -> int`; this file only
 dispatches, so `doi --help` is instant and does not import JAX.
@@ -15,9 +15,10 @@ COMMANDS = {
     "collect": ("doi_jax.collect", "train the DOMINO diversity trainer and write offline.hdf5 / expert.hdf5"),
     "train": ("doi_jax.train", "train DOI skills offline from a dataset folder (ε sweep in one program)"),
     "eval": ("doi_jax.evaluate", "evaluate a trained run in simulation; write eval.json, figures, videos, report.md"),
+    "convert": ("doi_jax.external_data", "convert a D4RL HDF5 file or Minari dataset folder into a data folder"),
 }
 
-USAGE = """usage: doi {collect,train,eval} [options]
+USAGE = """usage: doi {collect,train,eval,convert} [options]
 
 Diverse Offline Imitation in JAX.
 

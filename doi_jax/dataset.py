@@ -14,6 +14,11 @@ dataset, N rows = N transitions in episode order.
 File attributes: `env`, `projection` (observation indices of Π(s); absent = identity),
 `obs_names`, `format_version`, and free-form extras.
 
+`load_offline` / `load_expert` / `load_pair` also take real D4RL files and Minari dataset folders
+as they are: a file without `format_version` or a folder is converted in memory by
+doi_jax/external_data.py (which says what is derived and dropped) and then checked exactly as a
+native file, with messages that name the source file.
+
 A loader either returns fully validated arrays or raises `UserError` naming the file, the key
 and the problem; nothing is half-loaded. Writers go through a temporary name and rename on
 success, so a crash never leaves a valid-looking partial file.
@@ -180,35 +185,55 @@ def _projection(attrs: Mapping[str, Any], path: str, obs_dim: int) -> np.ndarray
   return proj.astype(np.int32)
 
 
+def _resolve(path: str | os.PathLike) -> str:
+  """`path`, or the folder `X` when `path` is a missing `X.hdf5` and `X/` exists (a Minari folder beside it)."""
+  p = Path(path)
+  if not p.exists() and p.suffix == ".hdf5" and p.with_suffix("").is_dir():
+    return str(p.with_suffix(""))
+  return str(path)
+
+
 def load_offline(path: str | os.PathLike) -> OfflineData:
-  """Loads and validates the offline dataset (D_O). Raises UserError on any violation."""
-  path = str(path)
+  """Loads and validates the offline dataset (D_O). Raises UserError on any violation.
+
+  `path` may also be a D4RL HDF5 file or a Minari dataset folder (recognised by its keys and attributes, see
+  doi_jax/external_data.py): it is converted in memory and then checked exactly as this project's files are."""
+  from doi_jax import external_data
+  path = _resolve(path)
+  fmt = external_data.detect(path)
+  if fmt != "native":
+    return external_data.load_offline(path, fmt)
   with _open(path, "offline dataset") as f:
-    obs = _read(f, path, "observations", 2, "f")
-    n, d = obs.shape
-    if n == 0:
-      raise UserError(f"{path}: 'observations' is empty (0 rows)")
-    if d == 0:
-      raise UserError(f"{path}: 'observations' has 0 columns")
-    actions = _read(f, path, "actions", 2, "f")
-    next_obs = _read(f, path, "next_observations", 2, "f")
-    terminals = _read(f, path, "terminals", 1, "b")
-    timeouts = _read(f, path, "timeouts", 1, "b")
-    rewards = _read(f, path, "rewards", 1, "num") if "rewards" in f else None  # unused by DOI: numbers will do
-    for key, arr in (("actions", actions), ("next_observations", next_obs), ("terminals", terminals),
-                     ("timeouts", timeouts), ("rewards", rewards)):
-      if arr is not None and arr.shape[0] != n:
-        raise UserError(f"{path}: ragged lengths: {key!r} has {arr.shape[0]} rows, 'observations' has {n}")
-    if next_obs.shape[1] != d:
-      raise UserError(f"{path}: 'next_observations' has {next_obs.shape[1]} columns, 'observations' has {d}")
-    if actions.shape[1] == 0:
-      raise UserError(f"{path}: 'actions' has 0 columns")
-    amax = float(np.max(np.abs(actions)))
-    if amax > 1.0 + ACTION_TOLERANCE:
-      raise UserError(f"{path}: 'actions' must lie in [-1, 1] (max |a| = {amax:.4g}); rescale the actions "
-                      f"of your environment to [-1, 1] before training")
-    infos = _read_infos(f, path, n)
-    attrs = {k: _attr_value(v) for k, v in f.attrs.items()}
+    return _offline_from(f, path)
+
+
+def _offline_from(f, path: str) -> OfflineData:
+  """The checks of `load_offline` on an open HDF5 file or group `f` (messages name `path`)."""
+  obs = _read(f, path, "observations", 2, "f")
+  n, d = obs.shape
+  if n == 0:
+    raise UserError(f"{path}: 'observations' is empty (0 rows)")
+  if d == 0:
+    raise UserError(f"{path}: 'observations' has 0 columns")
+  actions = _read(f, path, "actions", 2, "f")
+  next_obs = _read(f, path, "next_observations", 2, "f")
+  terminals = _read(f, path, "terminals", 1, "b")
+  timeouts = _read(f, path, "timeouts", 1, "b")
+  rewards = _read(f, path, "rewards", 1, "num") if "rewards" in f else None  # unused by DOI: numbers will do
+  for key, arr in (("actions", actions), ("next_observations", next_obs), ("terminals", terminals),
+                   ("timeouts", timeouts), ("rewards", rewards)):
+    if arr is not None and arr.shape[0] != n:
+      raise UserError(f"{path}: ragged lengths: {key!r} has {arr.shape[0]} rows, 'observations' has {n}")
+  if next_obs.shape[1] != d:
+    raise UserError(f"{path}: 'next_observations' has {next_obs.shape[1]} columns, 'observations' has {d}")
+  if actions.shape[1] == 0:
+    raise UserError(f"{path}: 'actions' has 0 columns")
+  amax = float(np.max(np.abs(actions)))
+  if amax > 1.0 + ACTION_TOLERANCE:
+    raise UserError(f"{path}: 'actions' must lie in [-1, 1] (max |a| = {amax:.4g}); rescale the actions "
+                    f"of your environment to [-1, 1] before training")
+  infos = _read_infos(f, path, n)
+  attrs = {k: _attr_value(v) for k, v in f.attrs.items()}
   proj = _projection(attrs, path, d)
   return OfflineData(
       path=path, observations=obs, actions=np.clip(actions, -1.0, 1.0), next_observations=next_obs,
@@ -218,17 +243,28 @@ def load_offline(path: str | os.PathLike) -> OfflineData:
 
 
 def load_expert(path: str | os.PathLike, offline: OfflineData) -> ExpertData:
-  """Loads and validates the expert dataset (D_E, states only) against the offline dataset."""
-  path = str(path)
-  with _open(path, "expert dataset") as f:
-    obs = _read(f, path, "observations", 2, "f")
-    if obs.shape[0] == 0:
-      raise UserError(f"{path}: 'observations' is empty (0 rows)")
-    if obs.shape[1] != offline.obs_dim:
-      raise UserError(f"{path}: obs_dim mismatch: 'observations' has {obs.shape[1]} columns, the offline "
-                      f"dataset {offline.path!r} has {offline.obs_dim}")
-    infos = _read_infos(f, path, obs.shape[0])
-    attrs = {k: _attr_value(v) for k, v in f.attrs.items()}
+  """Loads and validates the expert dataset (D_E, states only) against the offline dataset.
+
+  `path` may also be a D4RL HDF5 file (its `observations`) or a Minari dataset folder (the states its
+  episodes act from); see doi_jax/external_data.py."""
+  from doi_jax import external_data
+  path = _resolve(path)
+  if external_data.detect(path) == "minari":
+    return external_data.load_expert(path, "minari", offline)
+  with _open(path, "expert dataset") as f:  # D4RL files: their `observations` are D_E as they are
+    return _expert_from(f, path, offline)
+
+
+def _expert_from(f, path: str, offline: OfflineData) -> ExpertData:
+  """The checks of `load_expert` on an open HDF5 file or group `f` (messages name `path`)."""
+  obs = _read(f, path, "observations", 2, "f")
+  if obs.shape[0] == 0:
+    raise UserError(f"{path}: 'observations' is empty (0 rows)")
+  if obs.shape[1] != offline.obs_dim:
+    raise UserError(f"{path}: obs_dim mismatch: 'observations' has {obs.shape[1]} columns, the offline "
+                    f"dataset {offline.path!r} has {offline.obs_dim}")
+  infos = _read_infos(f, path, obs.shape[0])
+  attrs = {k: _attr_value(v) for k, v in f.attrs.items()}
   proj = _projection(attrs, path, obs.shape[1])
   if proj is not None and not np.array_equal(proj, offline.projection):
     raise UserError(f"{path}: attribute 'projection' {proj.tolist()} does not match the offline dataset's "
@@ -236,15 +272,32 @@ def load_expert(path: str | os.PathLike, offline: OfflineData) -> ExpertData:
   return ExpertData(path=path, observations=obs, infos=infos, attrs=attrs)
 
 
-def load_pair(data_dir: str | os.PathLike) -> tuple[OfflineData, ExpertData]:
-  """Loads DIR/offline.hdf5 and DIR/expert.hdf5."""
+def load_pair(data_dir: str | os.PathLike, *, expert: str | os.PathLike | None = None,
+              expert_share: float | None = None) -> tuple[OfflineData, ExpertData]:
+  """Loads DIR/offline.hdf5 (D_O) and DIR/expert.hdf5 (D_E).
+
+  Each of the two may be this project's file, a D4RL HDF5 file or a Minari dataset folder (a symlink to one will
+  do; `DIR/offline/` and `DIR/expert/` are accepted for folders too). `data_dir` may also be one D4RL file or
+  Minari folder, as D_O, when D_E is given: `expert` (a file or folder in any of these formats) or `expert_share`
+  (the states of that fraction of D_O's episodes with the highest return; see external_data.expert_share).
+  `expert` / `expert_share` also replace DIR/expert.hdf5 of a data folder."""
+  from doi_jax import external_data
   d = Path(data_dir)
-  if d.exists() and not d.is_dir():
-    raise UserError(f"data folder {str(d)!r} is a file, not a folder (expected offline.hdf5 and expert.hdf5 in it)")
-  if not d.is_dir():
+  if not d.exists():
     raise UserError(f"data folder {str(d)!r} does not exist (expected offline.hdf5 and expert.hdf5 in it)")
-  offline = load_offline(d / "offline.hdf5")
-  return offline, load_expert(d / "expert.hdf5", offline)
+  if expert is not None and expert_share is not None:
+    raise UserError("give the expert states D_E one way: an expert file or folder, or a share of D_O's episodes")
+  members = any((d / n).exists() for n in ("offline.hdf5", "offline"))
+  folder = d.is_dir() and (members or not external_data.is_minari_folder(d))
+  if folder:
+    offline = load_offline(d / "offline.hdf5")
+  elif expert is None and expert_share is None:
+    raise UserError(external_data.single_source_message(str(d)))
+  else:
+    offline = load_offline(d)
+  if expert_share is not None:
+    return external_data.expert_share(offline, expert_share)
+  return offline, load_expert(d / "expert.hdf5" if expert is None else expert, offline)
 
 
 def _encode_attr(v: Any) -> Any:
