@@ -28,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 TARGETS = {2: (1.0, 0.0), 3: (0.5, 0.8), 4: (0.5, -0.8)}
 SHARES = (0.5, 0.25, 0.05, 0.1, 0.1)  # random, still, expert, up, down
 STICK, T = 0.6, 40
+RANDOM_AMPLITUDE = [1.0]  # random behaviour's action range (--random-amplitude)
 
 
 def step(obs: np.ndarray, a: np.ndarray, rng) -> np.ndarray:
@@ -41,7 +42,7 @@ def step(obs: np.ndarray, a: np.ndarray, rng) -> np.ndarray:
 
 def behaviour(b: int, obs: np.ndarray, rng) -> np.ndarray:
   if b == 0:
-    return rng.uniform(-1, 1, 2)
+    return RANDOM_AMPLITUDE[0] * rng.uniform(-1, 1, 2)
   if b == 1:
     return np.clip(0.1 * rng.normal(size=2), -1, 1)
   t, v = np.asarray(TARGETS[b]), obs[2:4]
@@ -102,8 +103,11 @@ def main(argv=None) -> int:
   ap.add_argument("--scales", type=float, nargs="+", default=[1.0, 4.0, 8.0, 16.0], help="κ values")
   ap.add_argument("--gaps", type=float, nargs="*", default=[10.0, 20.0], help="expert_reward_gap values (λ_gp 10)")
   ap.add_argument("--expert-value-steps", type=int, default=None, help="V_E steps (default: the config's, 2000)")
+  ap.add_argument("--random-amplitude", type=float, default=1.0,
+                  help="range of the random behaviour's actions (1: it reaches the target by chance; 0.7: rarely)")
   ap.add_argument("--seed", type=int, default=0)
   args = ap.parse_args(argv)
+  RANDOM_AMPLITUDE[0] = args.random_amplitude
   import jax
   from doi_jax.dataset import load_pair
   from doi_jax.doi.config import NAMED

@@ -4,6 +4,7 @@ Solo12, compiles in seconds) with the tiny `smoke` config."""
 
 import dataclasses
 import json
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -205,3 +206,26 @@ def test_real_solo12_rows_load_as_a_dataset(tmp_path):
     w.append(out)
   data = load_offline(tmp_path / "offline.hdf5")
   assert data.timeouts[[5, 11]].all() and data.infos["skill"].tolist() == [3] * 6 + [0] * 6
+
+
+def test_shipped_set_by_name(collection, tmp_path, monkeypatch):
+  # tools/ship_domino_checkpoints.py installs a training folder as a named set (no resume states, a MANIFEST
+  # with the command); `domino_checkpoints=NAME` then collects the same files as the folder itself.
+  import importlib.util
+  spec = importlib.util.spec_from_file_location("ship", Path(__file__).resolve().parents[1] / "tools" /
+                                                "ship_domino_checkpoints.py")
+  ship = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(ship)
+  shipped = tmp_path / "shipped"
+  ship.ship(collection[0], "toy_set", command="doi collect --config smoke", device="cpu", dest=shipped)
+  manifest = json.loads((shipped / "toy_set" / "MANIFEST.json").read_text())
+  assert manifest["command"] == "doi collect --config smoke" and manifest["policies"] == [0, 1, 2, 3, 4, 5]
+  assert not (shipped / "toy_set" / "resume").exists() and not (shipped / "toy_set" / "resume_portable").exists()
+  with pytest.raises(SystemExit, match="exists; pass --force"):
+    ship.ship(collection[0], "toy_set", command="x", device="cpu", dest=shipped)
+  monkeypatch.setattr(collect, "SHIPPED_DIR", shipped)
+  assert collect.shipped_sets() == ["toy_set"]
+  collect.collect(dataclasses.replace(CFG, domino_checkpoints="toy_set"), tmp_path / "d", progress=False)
+  for name in collect.DATA_FILES:
+    with h5py.File(collection[0] / name) as a, h5py.File(tmp_path / "d" / name) as b:
+      np.testing.assert_array_equal(a["observations"][()], b["observations"][()])

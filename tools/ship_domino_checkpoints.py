@@ -32,7 +32,7 @@ def _commit() -> str:
     return "unknown"
 
 
-def ship(src: Path, name: str, command: str, device: str, force: bool = False) -> Path:
+def ship(src: Path, name: str, command: str, device: str, force: bool = False, dest: Path = DEST) -> Path:
   src = src / "training" if (src / "training" / "done.json").is_file() else src
   if not (src / "done.json").is_file():
     raise SystemExit(f"ship: {src / 'done.json'} missing: not a finished DOMINO training folder")
@@ -40,10 +40,10 @@ def ship(src: Path, name: str, command: str, device: str, force: bool = False) -
     raise SystemExit(f"ship: {src / 'policies'} missing")
   if not name.replace("_", "").replace("-", "").isalnum():
     raise SystemExit(f"ship: NAME {name!r} must be letters, digits, '_' or '-'")
-  out = DEST / name
+  out = Path(dest) / name
   if out.exists() and not force:
     raise SystemExit(f"ship: {out} exists; pass --force to replace it")
-  tmp = DEST / f".{name}.tmp"
+  tmp = Path(dest) / f".{name}.tmp"
   shutil.rmtree(tmp, ignore_errors=True)
   tmp.mkdir(parents=True)
   for item in KEEP:
