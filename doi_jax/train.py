@@ -58,6 +58,11 @@ class TrainCommand:
   """Dataset folder holding offline.hdf5 and expert.hdf5 (D4RL layout, e.g. made by `doi collect`)."""
   out: Annotated[str | None, tyro.conf.arg(metavar="RUN", help_behavior_hint="(required)")] = None
   """Run folder: config.json, metrics.jsonl, tb/, checkpoints/, ratios.npz. An existing run resumes."""
+  expert: Annotated[str | None, tyro.conf.arg(metavar="PATH")] = None
+  """Expert states D_E from this file or folder (this project's, D4RL or Minari) instead of DIR/expert.hdf5; with
+  it, --data may be one D4RL file or Minari folder (D_O)."""
+  expert_share: Annotated[float | None, tyro.conf.arg(metavar="F")] = None
+  """D_E = the states of the fraction F of D_O's episodes with the highest return (instead of an expert file)."""
   config: Literal[tuple(NAMED)] = "default"  # type: ignore[valid-type]
   """Named config whose values are the defaults of the fields below (`default`: 2 CPU cores; `paper`: the paper's scale on a GPU)."""
   progress: bool = True
@@ -105,19 +110,22 @@ def main(argv: list[str] | None = None) -> int:
   except SystemExit as e:  # --help, or tyro's own usage error
     return int(e.code or 0)
   cmd.validate()
-  fit_dataset(cmd.data, cmd.out, cmd.cfg, config_name=cmd.config, progress=cmd.progress)
+  fit_dataset(cmd.data, cmd.out, cmd.cfg, config_name=cmd.config, progress=cmd.progress, expert=cmd.expert,
+              expert_share=cmd.expert_share)
   return 0
 
 
 def fit_dataset(data: str | os.PathLike, out: str | os.PathLike, config: str | DOIConfig = "default", *,
                 config_name: str | None = None, progress: bool = True, num_devices: int | None = None,
-                stop_after: int | None = None, **overrides) -> dict:
+                stop_after: int | None = None, expert: str | os.PathLike | None = None,
+                expert_share: float | None = None, **overrides) -> dict:
   """Trains (or resumes) DOI on the dataset folder `data` into the run folder `out`: `doi train` from Python.
 
   config: a named config (`"default"`, `"paper"`) or a DOIConfig; `overrides` replace its fields
   (`fit_dataset("data/default", "runs/x", "paper", epsilon=(0, 1), outer_steps=50)`). Everything is checked
   first (UserError, nothing written); a run folder holding another run is refused, the same run resumes.
-  `config_name` records the name when `config` is an instance. Returns {"outer_step", "log_eta" [E, Z, N],
+  `config_name` records the name when `config` is an instance. `expert` / `expert_share`: D_E from another file
+  or folder, or from D_O's best episodes (see `dataset.load_pair`). Returns {"outer_step", "log_eta" [E, Z, N],
   "log_eta_expert" [N], "states"} of the end (`stop_after`: stop once that many outer steps are saved).
   """
   name, cfg = configs.resolve(NAMED, config, overrides)
@@ -125,7 +133,7 @@ def fit_dataset(data: str | os.PathLike, out: str | os.PathLike, config: str | D
   check_out_folder(out)  # before the dataset is read: a path through a file fails at once
   maybe_initialize_distributed()
   from doi_jax.dataset import load_pair
-  offline, expert = load_pair(data)
+  offline, expert = load_pair(data, expert=expert, expert_share=expert_share)
   return fit(cfg, offline, expert, Path(out), config_name=name or config_name, data_dir=str(data),
              num_devices=num_devices, stop_after=stop_after, progress=progress)
 

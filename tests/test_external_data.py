@@ -471,8 +471,13 @@ def test_tiny_doi_train_on_d4rl_and_minari_matches_the_native_run(tmp_path, monk
     run = tmp_path / f"run_{name}"
     assert cli_main(["train", "--data", str(data), "--out", str(run), *TINY]) == 0
     eta[name] = np.load(run / "ratios.npz")["eta"]
-  np.testing.assert_allclose(eta["d4rl"], eta["native"], rtol=1e-6)
-  np.testing.assert_allclose(eta["minari"], eta["native"], rtol=1e-6)
+  # one D4RL file as --data, D_E from --expert: the same run
+  single = tmp_path / "run_single"
+  assert cli_main(["train", "--data", str(folders["d4rl"] / "offline.hdf5"), "--expert",
+                   str(folders["d4rl"] / "expert.hdf5"), "--out", str(single), *TINY]) == 0
+  eta["single"] = np.load(single / "ratios.npz")["eta"]
+  for name in ("d4rl", "minari", "single"):
+    np.testing.assert_allclose(eta[name], eta["native"], rtol=1e-6, err_msg=name)
 
 
 def test_doi_train_refuses_bad_d4rl_data_in_one_line(tmp_path, capsys):
