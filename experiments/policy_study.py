@@ -11,7 +11,8 @@ rolled out in the data's env (deterministic actions, and sampled with `--sampled
 written (JSON, atomically) per variant: mean |vx − 1|, return and its % of the data expert's
 return (same env settings), fall rate; per weighting: the effective sample size (Σw)²/Σw² as a
 share of the rows, and the weight share of each `infos/checkpoint` group on all rows, on rows
-with t = 0 and on rows with t < 10 (who is imitated at the rest state every episode starts in).
+with t = 0, on rows with t < 10 and on every row at the rest state (observation within the cloud of
+the episode starts, any t): who is imitated at the rest state every episode starts in.
 
 Variants (any subset, in order):
   eta                η_E of the config's pre-compute (SMODICE: classifier → V_E → η_E)
@@ -78,12 +79,25 @@ def episode_steps(init_mask: np.ndarray) -> np.ndarray:
   return np.arange(n) - last_start
 
 
-def weight_report(w: np.ndarray, ckpt: np.ndarray | None, t: np.ndarray) -> dict:
-  """ESS share and the weight share of each checkpoint on all rows, t = 0 and t < 10."""
+def rest_rows(obs: np.ndarray, t: np.ndarray, quantile: float = 0.95) -> np.ndarray:
+  """Rows whose observation lies in the cloud of the episode starts: standardised distance to the mean start
+  observation within the `quantile` of the starts' own distances (any t: BC pools them all at the rest state)."""
+  x = (obs - obs.mean(0)) / (obs.std(0) + 1e-6)
+  start = x[t == 0].mean(0)
+  d = np.linalg.norm(x - start, axis=1)
+  return d <= np.quantile(d[t == 0], quantile)
+
+
+def weight_report(w: np.ndarray, ckpt: np.ndarray | None, t: np.ndarray, at_rest: np.ndarray | None = None) -> dict:
+  """ESS share and the weight share of each checkpoint on all rows, t = 0, t < 10 and rows at the rest state."""
   w = np.asarray(w, np.float64)
   out = {"ess_share": float(w.sum() ** 2 / (w * w).sum() / w.size)}
+  if at_rest is not None:
+    out["rest_rows_share"] = float(at_rest.mean())
   if ckpt is not None:
-    for label, rows in (("all", np.ones_like(t, bool)), ("t0", t == 0), ("t_lt_10", t < 10)):
+    groups = [("all", np.ones_like(t, bool)), ("t0", t == 0), ("t_lt_10", t < 10)]
+    groups += [("at_rest", at_rest)] if at_rest is not None else []
+    for label, rows in groups:
       tot = w[rows].sum()
       out[f"checkpoint_share_{label}"] = {int(c): float(w[rows & (ckpt == c)].sum() / tot)
                                           for c in np.unique(ckpt)}
@@ -138,6 +152,7 @@ def study(args, variants) -> int:
   norm = Normalizer.fit(off.observations)
   data = put_data(off, ex, off.projection, norm, mesh)
   t_row = episode_steps(np.asarray(off.init_mask, bool))
+  at_rest = rest_rows(np.asarray(off.observations, np.float64), t_row)
   results = {"data": str(data_dir), "config": args.config, "rows": int(off.num_rows), "episodes": args.episodes,
              "variants": []}
 
@@ -175,7 +190,7 @@ def study(args, variants) -> int:
       w = np.ones(off.num_rows)
     w = w / w.mean()  # mean 1 over D_O, as η
     weights.append(w)
-    v["weight_report"] = weight_report(w, ckpt, t_row)
+    v["weight_report"] = weight_report(w, ckpt, t_row, at_rest)
 
   # --- weighted BC of every variant at once ---------------------------------------------------------------
   steps = max(1, int(round(base.expert_policy_steps * args.bc_steps_scale)))
@@ -238,13 +253,15 @@ def study(args, variants) -> int:
       r["return_pct_data_expert"] = None if not ref else 100.0 * r["return"] / ref
       v.setdefault("online", {})[mode] = r
   print(f"\ndata expert return: {ref if ref is None else round(ref, 1)}")
-  print(f"{'variant':24s} {'ESS':>6s} {'w@t0 last2':>10s} " + " ".join(
+  print(f"{'variant':24s} {'ESS':>6s} {'w@t0 last2':>10s} {'w@rest last2':>12s} " + " ".join(
       f"{m + ' |vx-1|':>14s} {m + ' %exp':>12s} {'fall':>5s}" for m in modes))
   for j, v in enumerate(variants):
     wr = v["weight_report"]
     late = (sum(wr["checkpoint_share_t0"].get(int(c), 0.0) for c in last_two)
             if "checkpoint_share_t0" in wr else float("nan"))
-    line = f"{v['name']:24s} {wr['ess_share']:6.3f} {late:10.3f} "
+    rest = (sum(wr["checkpoint_share_at_rest"].get(int(c), 0.0) for c in last_two)
+            if "checkpoint_share_at_rest" in wr else float("nan"))
+    line = f"{v['name']:24s} {wr['ess_share']:6.3f} {late:10.3f} {rest:12.3f} "
     for m in modes:
       o = v["online"][m]
       pct = float("nan") if o["return_pct_data_expert"] is None else o["return_pct_data_expert"]
