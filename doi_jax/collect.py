@@ -1,6 +1,7 @@
 """`doi collect`: train the DOMINO diverse trainer, then write the offline and expert datasets.
 
     doi collect --config default --out data/default [--force] [--domino.num-iterations 10 ...]
+    doi collect --env walker2d --recipe mixture --out data/walker2d-mixture   # D4RL envs: doi_jax/collection/d4rl.py
 
     import doi_jax                                 # from Python (the module itself is callable):
     doi_jax.collect("data/mine", "default", offline_episodes=80, domino={"num_iterations": 20})
@@ -47,7 +48,8 @@ PROG = "doi collect"
 DESCRIPTION = ("Train the DOMINO diverse trainer (skill-conditioned PPO + successor-feature repulsion), then write "
                "DIR/offline.hdf5 (a mixture over its checkpoints) and DIR/expert.hdf5. --config NAME picks the "
                "defaults of the fields below (shown for the chosen one); any field overrides them. The same "
-               "command again resumes.")
+               "command again resumes. D4RL envs (walker2d, halfcheetah, ant): `doi collect --env NAME --recipe "
+               "random|medium|expert|mixture --out DIR` (options: `doi collect --recipe mixture --env NAME --help`).")
 DATA_FILES = ("offline.hdf5", "expert.hdf5")
 OFFLINE_FILE, EXPERT_FILE = 0, 1
 
@@ -386,9 +388,13 @@ def collect_dataset(out: str | os.PathLike, config: str | CollectConfig = "defau
 
   config: a named config (`"default"`, `"paper"`, `"smoke"`) or a CollectConfig; `overrides` replace its fields,
   a dict for the nested `domino` (`collect_dataset("data/x", "smoke", seed=1, domino={"num_iterations": 3})`).
+  A D4RL config (`"d4rl"`, `"d4rl_smoke"` with `env=`, or a D4RLCollectConfig) runs doi_jax/collection/d4rl.py.
   Everything is checked first (UserError); an unfinished collection of the same config resumes. Returns
   {"rows": {"offline", "expert"}, "train_s", "total_s"}.
   """
+  from doi_jax.collection import d4rl
+  if (isinstance(config, str) and config in d4rl.NAMED) or isinstance(config, d4rl.D4RLCollectConfig):
+    return d4rl.collect_dataset(out, config, force=force, progress=progress, **overrides)
   _, cfg = configs.resolve(NAMED, config, overrides)
   validate_config(cfg)
   return collect(cfg, out, force=force, progress=progress)
@@ -401,6 +407,9 @@ def parse_command(argv: list[str]) -> CollectCommand:
 
 def main(argv: list[str] | None = None) -> int:
   argv = sys.argv[1:] if argv is None else list(argv)
+  from doi_jax.collection import d4rl  # cheap: JAX loads when something runs
+  if d4rl.wants(argv):  # --recipe, a D4RL --env or a d4rl* --config: doi_jax/collection/d4rl.py
+    return d4rl.main(argv)
   try:
     cmd = parse_command(argv)
   except SystemExit as e:  # --help, or tyro's own usage error

@@ -1,0 +1,535 @@
+"""`doi collect --env walker2d|halfcheetah|ant --recipe random|medium|expert|mixture`: D4RL-like datasets on MJX.
+
+    doi collect --env walker2d --recipe mixture --out data/walker2d-mixture      # trains the PPO expert (GPU)
+    doi collect --env walker2d --recipe medium --out data/walker2d-medium \\
+        --ppo-checkpoint data/walker2d-mixture/training                           # the same expert, no training
+    doi collect --env walker2d --recipe mixture --config d4rl_smoke --out /tmp/w  # tiny (tests, CPU)
+
+    from doi_jax import collect                                                   # from Python
+    collect("data/w", "d4rl", env="walker2d", recipe="mixture")
+
+The expert is trained by Brax's PPO on the env (doi_jax/collection/ppo_expert.py: Brax's published settings, kept
+checkpoints, resumable segments). Every DIR is a DOI data folder (`doi_jax.dataset.load_pair`): offline.hdf5 is
+D_O, made by the recipe; expert.hdf5 is D_E, the states of `expert_episodes` episodes of the expert (default 1, the
+single expert trajectory SMODICE's code uses). Recipes (D_O, `offline_episodes` episode windows):
+
+  random   uniform random actions in [-1, 1]                                              (D4RL "random")
+  medium   the PPO checkpoint whose return is nearest `medium_fraction` (1/3) of the expert's (D4RL "medium")
+  expert   the final PPO policy                                                          (D4RL "expert")
+  mixture  SMODICE's offline-imitation D_O: random windows and a share `expert_share` of expert windows. The
+           `d4rl` config has 1000 random + 200 expert episodes (walker2d: 1000 + 100), SMODICE's counts
+           (JasonMa2016/SMODICE run_oil_observations.py: num_expert_traj 200, 100 for walker2d).
+
+Policies act stochastically (a sample of the tanh-Gaussian, as in PPO's training and as D4RL's data were made);
+`--deterministic` switches to the tanh of the mean, for every policy and for the reference returns.
+
+Rows: windows of `episode_length` (1000) steps, each from a fresh reset, episodes auto-reset inside; the window's
+last row is a time-out (doi_jax/collection/rollout.py). infos/checkpoint is the PPO checkpoint's env steps (-1:
+random actions), infos/is_expert marks the expert's rows; infos/qpos, qvel, base_height as in D4RL.
+
+DIR/collect.json: the config, provenance, and, once done, `reference_returns` {random, expert} (mean return of the
+first episode of `reference_episodes` windows of each policy: the normalised score is 100 (R - random) / (expert -
+random)), every checkpoint's return, the medium and expert checkpoints and the PPO run's summary. DIR/training/ is
+the PPO run (ppo_expert.py) plus evaluation.json. The same command again resumes: finished segments, files and
+evaluations are kept; `--max-seconds` stops training between segments (exit status 3: run it again).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Annotated, Callable, Literal
+
+import numpy as np
+import tyro
+
+from doi_jax import configs, runs
+from doi_jax.collection.ppo_expert import OutOfTime, PPOConfig, published
+from doi_jax.collection import ppo_expert
+from doi_jax.errors import UserError
+
+PROG = "doi collect"
+DESCRIPTION = ("D4RL-like datasets for walker2d, halfcheetah, ant: train an expert with Brax's PPO on the MJX env "
+               "(kept checkpoints, resumable), then write DIR/offline.hdf5 (D_O, by --recipe: random | medium | "
+               "expert | mixture) and DIR/expert.hdf5 (D_E, expert states), with the random and expert reference "
+               "returns in DIR/collect.json. --config NAME picks the defaults of the fields below for --env (shown "
+               "for the chosen ones); any field overrides them. The same command again resumes.")
+ENVS = ("walker2d", "halfcheetah", "ant")
+RECIPES = ("random", "medium", "expert", "mixture")
+DATA_FILES = ("offline.hdf5", "expert.hdf5")
+OWN_OUTPUTS = ("collect.json", "training", *DATA_FILES)
+RESULT_KEYS = ("results",)  # added to collect.json at the end; a resume ignores them
+STREAM_OFFLINE, STREAM_EXPERT, STREAM_EVAL = 0, 1, 2
+EXIT_OUT_OF_TIME = 3
+
+
+@dataclasses.dataclass(frozen=True)
+class D4RLCollectConfig:
+  """`doi collect --env NAME --recipe R`: a PPO expert, then D_O by the recipe and D_E."""
+
+  env: str = "walker2d"
+  """D4RL locomotion env (envs.make): walker2d, halfcheetah or ant."""
+  recipe: str = "mixture"
+  """D_O of offline.hdf5: random, medium, expert or mixture (random + a share `expert_share` of expert episodes)."""
+  episode_length: int = 1000
+  """Steps per episode (the env's time-out) and per window of rows, for training and collection."""
+  offline_episodes: int = 1200
+  """Windows of D_O: offline.hdf5 has offline_episodes x episode_length rows."""
+  expert_share: float = 1 / 6
+  """Share of D_O's windows from the expert in recipe mixture, in (0, 1) (1/6: 200 of 1200)."""
+  expert_episodes: int = 1
+  """Windows of D_E (expert.hdf5: expert states); 1 = SMODICE's single expert trajectory."""
+  deterministic: bool = False
+  """Policies act with the tanh of the mean instead of sampling (data and reference returns)."""
+  medium_fraction: float = 1 / 3
+  """recipe medium: the checkpoint whose mean return is nearest this fraction of the expert's (D4RL: 1/3)."""
+  eval_episodes: int = 32
+  """Episodes per PPO checkpoint to measure its return (picks the medium checkpoint)."""
+  reference_episodes: int = 100
+  """Episodes of the random policy and of the expert for the reference returns (normalised score)."""
+  collect_envs: int = 1000
+  """Windows rolled out in parallel (one lax.scan + one host transfer per chunk)."""
+  ppo: PPOConfig = PPOConfig()
+  """Brax PPO (with ppo_checkpoint, only the network fields are used, and must match)."""
+  ppo_checkpoint: str = ""
+  """Re-collect from a finished PPO run instead of training: the training/ folder of an earlier collection (done.json,
+  policies/). '' trains here."""
+  seed: int = 0
+  """Collection seed (evaluation and rollout keys derive from it)."""
+
+
+def _d4rl(env: str) -> D4RLCollectConfig:
+  # One GPU: Brax's published PPO for the env; D4RL's 1000-step episodes; SMODICE's mixture counts.
+  extra = dict(offline_episodes=1100, expert_share=1 / 11) if env == "walker2d" else {}
+  return D4RLCollectConfig(env=env, ppo=published(env), **extra)
+
+
+def _d4rl_smoke(env: str) -> D4RLCollectConfig:
+  # Tests on a CPU: ~1.3k PPO steps of tiny networks (8 training steps, 3 checkpoints), 10-step episodes.
+  return D4RLCollectConfig(
+      env=env, episode_length=10, offline_episodes=12, expert_share=1 / 4, expert_episodes=2, eval_episodes=4,
+      reference_episodes=4, collect_envs=8,
+      ppo=PPOConfig(num_timesteps=8 * 16 * 2 * 5, num_envs=16, batch_size=16, num_minibatches=2, unroll_length=5,
+                    num_updates_per_batch=1, learning_rate=3e-4, entropy_cost=1e-3, discounting=0.97,
+                    reward_scaling=1.0, num_checkpoints=2, segments=1, policy_hidden_sizes=(8,),
+                    value_hidden_sizes=(8,)))
+
+
+NAMED: dict[str, Callable[[str], D4RLCollectConfig]] = {"d4rl": _d4rl, "d4rl_smoke": _d4rl_smoke}
+"""Named configs, functions of the env (`d4rl`: one GPU, Brax's PPO settings for it; `d4rl_smoke`: tests)."""
+
+
+def named(name: str, env: str) -> D4RLCollectConfig:
+  """The named config `name` for `env` (UserError for an unknown name or env)."""
+  fn = configs.pick(NAMED, name)
+  check_env(env)
+  return fn(env)
+
+
+def check_env(env: str) -> None:
+  if env not in ENVS:
+    raise UserError(f"--env {env!r} is not a D4RL locomotion env; known: {', '.join(ENVS)} (Solo12 envs: "
+                    "`doi collect` without --recipe)")
+  import envs
+  envs.spec(env)  # registered (UserError naming the known envs otherwise)
+
+
+def validate_config(cfg: D4RLCollectConfig) -> None:
+  """UserError naming the first bad option."""
+  check_env(cfg.env)
+  if cfg.recipe not in RECIPES:
+    raise UserError(f"--recipe {cfg.recipe!r} is unknown; choose from {', '.join(RECIPES)}")
+  if not 0 < cfg.expert_share < 1:
+    raise UserError(f"--expert-share must be in (0, 1) (the share of D_O's episodes from the expert in the mixture), "
+                    f"got {cfg.expert_share}")
+  for name in ("episode_length", "offline_episodes", "expert_episodes", "eval_episodes", "reference_episodes",
+               "collect_envs"):
+    if getattr(cfg, name) < 1:
+      raise UserError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(cfg, name)}")
+  if cfg.recipe == "mixture":
+    n = expert_windows(cfg)
+    if not 1 <= n < cfg.offline_episodes:
+      raise UserError(f"--expert-share {cfg.expert_share} of --offline-episodes {cfg.offline_episodes} gives {n} "
+                      "expert episodes: the mixture needs at least one expert and one random episode")
+  if not 0 < cfg.medium_fraction < 1:
+    raise UserError(f"--medium-fraction must be in (0, 1), got {cfg.medium_fraction}")
+  ppo_expert.validate(cfg.ppo)
+
+
+def expert_windows(cfg: D4RLCollectConfig) -> int:
+  return int(round(cfg.offline_episodes * cfg.expert_share))
+
+
+# --- the windows of each file -----------------------------------------------------------------------------------
+
+def plan(cfg: D4RLCollectConfig, medium: int, expert: int) -> dict[str, np.ndarray]:
+  """Per-window specs (checkpoint index or -1 = random, deterministic, is_expert) of both files, given the indices
+  of the medium and expert checkpoints. Mixture: the random windows, then the expert's."""
+  det = int(cfg.deterministic)
+  n = cfg.offline_episodes
+  rand, exp = (-1, 0, 0), (expert, det, 1)
+  offline = {"random": [rand] * n, "medium": [(medium, det, 0)] * n, "expert": [exp] * n,
+             "mixture": [rand] * (n - expert_windows(cfg)) + [exp] * expert_windows(cfg)}[cfg.recipe]
+  return {"offline": np.asarray(offline, np.int32).reshape(-1, 3),
+          "expert": np.asarray([exp] * cfg.expert_episodes, np.int32).reshape(-1, 3)}
+
+
+def pick_medium(returns: list[float], expert_return: float, fraction: float) -> int:
+  """Index of the checkpoint (the last, the expert, excluded unless it is the only one) whose mean return is nearest
+  `fraction` of the expert's."""
+  candidates = range(max(len(returns) - 1, 1))
+  return min(candidates, key=lambda i: (abs(returns[i] - fraction * expert_return), i))
+
+
+# --- the output folder ------------------------------------------------------------------------------------------
+
+def prepare_out(out: Path, cfg: D4RLCollectConfig, force: bool) -> None:
+  """Checks DIR (empty, or this collection's own: same config) and writes DIR/collect.json (config, provenance)."""
+  from doi_jax.fileio import write_json
+  resolved = configs.to_dict(cfg)
+  if out.exists() and not out.is_dir():
+    raise UserError(f"--out {str(out)!r} exists and is not a folder")
+  if force and out.exists():
+    for name in OWN_OUTPUTS:  # only this command's own outputs go
+      p = out / name
+      if p.is_dir():
+        shutil.rmtree(p)
+      elif p.exists():
+        p.unlink()
+  elif out.exists() and any(out.iterdir()):
+    meta = out / "collect.json"
+    if not meta.exists():
+      raise UserError(f"--out {str(out)!r} is not empty and holds no collect.json (not a collection); choose an "
+                      "empty folder or pass --force to overwrite it")
+    try:
+      previous = json.loads(meta.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+      raise UserError(f"{meta} is unreadable ({e}): a half-written previous run; pass --force to start over")
+    if not isinstance(previous, dict):
+      raise UserError(f"{meta} is not a JSON object: a foreign previous run; pass --force to start over")
+    diff = runs.config_diff(resolved, runs.comparable(previous, runs.IGNORED_ON_RESUME + RESULT_KEYS), where="DIR")
+    if diff:
+      raise UserError(f"{str(out)!r} holds a collection made with a different config (fields differ: "
+                      f"{'; '.join(diff[:8])}); pass --force to overwrite it, or choose another --out")
+    if (out / DATA_FILES[0]).exists() and not (out / "training" / "done.json").exists():
+      raise UserError(f"{out}: offline.hdf5 exists but training/done.json does not: a half-written or foreign "
+                      "previous run; pass --force to start over")
+  try:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / ".write_probe").write_text("")
+    (out / ".write_probe").unlink()
+  except OSError as e:
+    raise UserError(f"--out {str(out)!r} is not writable: {e}")
+  for stale in out.glob(".*.hdf5.*.tmp"):  # temp files of a killed writer
+    stale.unlink(missing_ok=True)
+  write_json(out / "collect.json", runs.with_provenance(resolved))
+
+
+def check_ppo_checkpoint(cfg: D4RLCollectConfig) -> Path | None:
+  """With `ppo_checkpoint`: the finished PPO folder, after checking its env and networks against the config."""
+  if not cfg.ppo_checkpoint:
+    return None
+  src = Path(cfg.ppo_checkpoint).expanduser()
+  opt = f"--ppo-checkpoint {cfg.ppo_checkpoint!r}"
+  if not src.is_dir():
+    raise UserError(f"{opt}: not a folder (give the training/ folder of an earlier D4RL collection)")
+  if not (src / "done.json").is_file():
+    raise UserError(f"{opt}: {src / 'done.json'} missing — not a finished PPO run (the training/ folder of a "
+                    "`doi collect --recipe ...` output)")
+  try:
+    done = json.loads((src / "done.json").read_text())
+    trained = done["ppo"]
+  except (OSError, json.JSONDecodeError, KeyError, TypeError) as e:
+    raise UserError(f"{opt}: {src / 'done.json'} is unreadable ({e})")
+  if done.get("env") != cfg.env:
+    raise UserError(f"{opt}: its expert was trained on env {done.get('env')!r}, this collection's --env is {cfg.env!r}")
+  mine = configs.to_dict(cfg.ppo)
+  for key in ("policy_hidden_sizes", "value_hidden_sizes", "normalize_observations"):
+    if trained.get(key) != mine[key]:
+      raise UserError(f"{opt}: its networks do not match this config's: ppo.{key} is {trained.get(key)} there, "
+                      f"{mine[key]} here (pass the same --config or --ppo.{key.replace('_', '-')})")
+  if not ppo_expert.policy_steps(src):
+    raise UserError(f"{opt}: {src / 'policies'} holds no policy checkpoints")
+  return src
+
+
+# --- the collection ---------------------------------------------------------------------------------------------
+
+_CHUNK_FNS: dict = {}
+
+
+def _chunk_fn(env, cfg: D4RLCollectConfig):
+  """The compiled rollout of this env/shape, shared by every collection in the process."""
+  from doi_jax.collection import rollout
+  p = cfg.ppo
+  key = (cfg.env, cfg.episode_length, p.policy_hidden_sizes, p.value_hidden_sizes, p.normalize_observations)
+  if key not in _CHUNK_FNS:
+    act = ppo_expert.make_act(p, env.observation_size, env.action_size)
+    _CHUNK_FNS[key] = rollout.make_chunk_fn(env, act, cfg.episode_length)
+  return _CHUNK_FNS[key]
+
+
+def _evaluation(training: Path, chunk_fn, stack, steps: list[int], cfg: D4RLCollectConfig) -> dict:
+  """training/evaluation.json (checkpoint and reference returns) if made with these settings, else made now."""
+  from doi_jax.collection import rollout
+  from doi_jax.fileio import write_json
+  key = {"seed": cfg.seed, "eval_episodes": cfg.eval_episodes, "reference_episodes": cfg.reference_episodes,
+         "deterministic": cfg.deterministic, "episode_length": cfg.episode_length, "collect_envs": cfg.collect_envs,
+         "checkpoints": steps}
+  path = training / "evaluation.json"
+  if path.exists():
+    try:
+      cached = json.loads(path.read_text())
+      if cached.get("key") == key:
+        return cached
+    except (OSError, json.JSONDecodeError):
+      pass
+  ev = rollout.evaluate(chunk_fn, stack, len(steps), eval_episodes=cfg.eval_episodes,
+                        reference_episodes=cfg.reference_episodes, deterministic=cfg.deterministic,
+                        num_windows=cfg.collect_envs, seed=cfg.seed, stream=STREAM_EVAL)
+  ev = {"key": key, **ev}
+  write_json(path, ev)
+  return ev
+
+
+def _write(path: Path, specs: np.ndarray, stream: int, chunk_fn, stack, steps, cfg, attrs: dict, progress: bool,
+           interrupt: Callable[[int], None] | None) -> None:
+  from tqdm import tqdm
+  from doi_jax.collection import rollout
+  from doi_jax.dataset import DatasetWriter
+  with DatasetWriter(path, attrs=attrs) as writer, tqdm(
+      total=len(specs) * cfg.episode_length, desc=path.name, unit="row", disable=not progress,
+      dynamic_ncols=True) as bar:
+    for rows, spec in rollout.chunks(chunk_fn, stack, specs, cfg.collect_envs, cfg.seed, stream, interrupt):
+      writer.append(rollout.dataset_rows(rows, spec, steps))
+      bar.update(len(spec) * cfg.episode_length)
+
+
+def collect(cfg: D4RLCollectConfig, out, force: bool = False, progress: bool = True, *,
+            max_seconds: float = 0.0, interrupt: Callable[[int, int], None] | None = None) -> dict:
+  """Trains the PPO expert (or reuses DIR/training or --ppo-checkpoint), evaluates its checkpoints and the reference
+  policies, writes DIR/offline.hdf5 and DIR/expert.hdf5 and the results into DIR/collect.json; returns them.
+
+  `max_seconds` > 0: training stops between segments before it would pass (OutOfTime; the same call resumes).
+  `interrupt(file, chunk)` simulates a kill while a file is written (tests)."""
+  validate_config(cfg)
+  src = check_ppo_checkpoint(cfg)
+  t0 = time.time()
+  import envs
+  from doi_jax.fileio import write_json
+  log = (lambda s: print(f"[{cfg.env} {time.time() - t0:7.1f}s] {s}", file=sys.stderr, flush=True)) if progress \
+      else (lambda s: None)
+  env = envs.make(cfg.env, episode_length=cfg.episode_length)
+  out = Path(out)
+  prepare_out(out, cfg, force)
+  training = out / "training"
+  if src is not None and not (training / "done.json").exists():
+    tmp = out / ".training.copy.tmp"  # copied under a temporary name, then renamed: never half a run
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(src, tmp)
+    shutil.rmtree(training, ignore_errors=True)
+    os.replace(tmp, training)
+  deadline = t0 + max_seconds if max_seconds > 0 else None
+  done = ppo_expert.train(env, cfg.env, cfg.ppo, training, cfg.episode_length, deadline=deadline, log=log)
+  t_train = time.time() - t0
+  steps = list(done["checkpoints"])
+  trained = ppo_expert.PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in done["ppo"].items()})
+  stack = ppo_expert.load_policies(training, trained, env.observation_size, env.action_size, steps)
+  chunk_fn = _chunk_fn(env, cfg)
+  log(f"evaluating {len(steps)} PPO checkpoints and the reference policies")
+  ev = _evaluation(training, chunk_fn, stack, steps, cfg)
+  returns = [c["mean"] for c in ev["checkpoints"]]
+  r_random, r_expert = ev["random"]["mean"], ev["expert"]["mean"]
+  expert = len(steps) - 1
+  medium = pick_medium(returns, r_expert, cfg.medium_fraction)
+  reference = {"random": r_random, "expert": r_expert}
+  specs = plan(cfg, medium, expert)
+  t_eval = time.time() - t0 - t_train
+  # The files' config: the trained networks' settings, and no path (a re-collection writes the same bytes).
+  file_cfg = {**configs.to_dict(cfg), "ppo": done["ppo"]}
+  file_cfg.pop("ppo_checkpoint")
+  for which, (name, kind) in enumerate(zip(DATA_FILES, ("offline", "expert"))):
+    if (out / name).exists():
+      continue
+    attrs = {"env": cfg.env, "projection": envs.projection(cfg.env), "obs_names": envs.observation_names(cfg.env),
+             "seed": cfg.seed, "kind": kind, "recipe": cfg.recipe, "episode_length": cfg.episode_length,
+             "config": json.dumps(file_cfg, sort_keys=True), "ppo_checkpoints": steps,
+             "medium_checkpoint": steps[medium], "expert_checkpoint": steps[expert],
+             "deterministic": int(cfg.deterministic), "reference_returns": json.dumps(reference, sort_keys=True)}
+    hook = None if interrupt is None else (lambda c, w=which: interrupt(w, c))
+    _write(out / name, specs[kind], (STREAM_OFFLINE, STREAM_EXPERT)[which], chunk_fn, stack, steps, cfg, attrs,
+           progress, hook)
+  # The files must pass the loaders' validation before the collection counts as done.
+  from doi_jax.dataset import load_pair
+  offline, expert_data = load_pair(out)
+  is_exp = offline.infos["is_expert"].astype(bool)
+  results = {
+      "reference_returns": reference,
+      "normalized_score": "100 * (R - reference_returns.random) / (reference_returns.expert - "
+                          "reference_returns.random)",
+      "reference_episodes": cfg.reference_episodes, "random_return_std": ev["random"]["std"],
+      "expert_return_std": ev["expert"]["std"],
+      "checkpoint_returns": {str(s): c["mean"] for s, c in zip(steps, ev["checkpoints"])},
+      "medium": {"checkpoint": steps[medium], "return": returns[medium],
+                 "fraction_of_expert": returns[medium] / r_expert if r_expert else None},
+      "expert": {"checkpoint": steps[expert], "return": r_expert},
+      "rows": {"offline": offline.num_rows, "offline_expert": int(is_exp.sum()),
+               "expert": int(expert_data.observations.shape[0])},
+      "ppo": {"trained_with": done["ppo"], "hyperparameter_source": ppo_expert.source_of(cfg.env, trained),
+              "total_steps": done["total_steps"], "train_seconds": done["train_seconds"],
+              "segments": done["segments"], "planned": ppo_expert.planned_steps(trained),
+              "from": str(src) if src is not None else None},
+      "seconds": {"train": t_train, "evaluate": t_eval, "total": time.time() - t0},
+  }
+  record = json.loads((out / "collect.json").read_text())
+  write_json(out / "collect.json", {**record, "results": results})
+  return results
+
+
+# --- entry points -----------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class D4RLCollectCommand:
+  """The options of `doi collect --recipe ...` (`--config NAME` with `--env` picks the defaults of `cfg`)."""
+
+  out: Annotated[str | None, tyro.conf.arg(metavar="DIR", help_behavior_hint="(required)")] = None
+  """Output folder: collect.json, training/, offline.hdf5, expert.hdf5. An unfinished collection resumes."""
+  config: Literal[tuple(NAMED)] = "d4rl"  # type: ignore[valid-type]
+  """Named config whose values (for --env) are the defaults of the fields below (`d4rl`: one GPU, Brax's PPO settings; `d4rl_smoke`: tests)."""
+  force: bool = False
+  """Delete this command's earlier outputs in DIR (collect.json, training/, the .hdf5 files) and start over."""
+  progress: bool = True
+  """Show progress (`--no-progress`: none)."""
+  max_seconds: float = 0.0
+  """Stop PPO training between segments before this many seconds pass (exit status 3; the same command continues); 0: no limit."""
+  cfg: Annotated[D4RLCollectConfig, tyro.conf.arg(name="")] = D4RLCollectConfig()
+  """Collection and PPO hyper-parameters."""
+
+  def validate(self) -> None:
+    if not self.out:
+      raise UserError("--out DIR is required (the folder for offline.hdf5, expert.hdf5 and training/)")
+    if self.max_seconds < 0:
+      raise UserError(f"--max-seconds must be >= 0, got {self.max_seconds}")
+    validate_config(self.cfg)
+
+
+def _preparse(argv) -> argparse.Namespace:
+  pre = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+  for opt in ("--env", "--recipe", "--config"):
+    pre.add_argument(opt, default=None)
+  return pre.parse_known_args(list(argv))[0]
+
+
+def wants(argv) -> bool:
+  """Whether a `doi collect` command line is a D4RL one: --recipe given, a D4RL --config or a D4RL --env."""
+  a = _preparse(argv)
+  return a.recipe is not None or a.config in NAMED or a.env in ENVS
+
+
+def parse_command(argv: list[str]) -> D4RLCollectCommand:
+  """The command line (not validated; SystemExit for --help or a malformed option)."""
+  a = _preparse(argv)
+  name = a.config or "d4rl"
+  env = a.env
+  if env is None:
+    if not any(x in ("-h", "--help") for x in argv):
+      raise UserError(f"--env NAME is required for a D4RL collection ({', '.join(ENVS)})")
+    env = ENVS[0]
+  base = named(name, env)
+  return tyro.cli(D4RLCollectCommand, default=D4RLCollectCommand(config=name, cfg=base), args=list(argv), prog=PROG,
+                  description=DESCRIPTION)
+
+
+def collect_dataset(out, config: str | D4RLCollectConfig = "d4rl", *, force: bool = False, progress: bool = True,
+                    max_seconds: float = 0.0, **overrides) -> dict:
+  """`doi collect --recipe ...` from Python: `collect_dataset("data/w", "d4rl_smoke", env="walker2d", recipe="medium")`
+  (a named config needs `env`; a D4RLCollectConfig is used as it is; other keywords override its fields, a dict for
+  `ppo`). Returns the results written into DIR/collect.json."""
+  if isinstance(config, str):
+    if "env" not in overrides:
+      raise UserError(f"env= is required with the named config {config!r} ({', '.join(ENVS)})")
+    base = named(config, overrides["env"])
+  elif isinstance(config, D4RLCollectConfig):
+    base = config
+  else:
+    raise UserError(f"config must be a name ({', '.join(NAMED)}) or a D4RLCollectConfig, got {type(config).__name__}")
+  cfg = configs.replace(base, overrides)
+  validate_config(cfg)
+  return collect(cfg, out, force=force, progress=progress, max_seconds=max_seconds)
+
+
+def main(argv: list[str]) -> int:
+  try:
+    cmd = parse_command(argv)
+  except SystemExit as e:  # --help, or tyro's own usage error
+    return int(e.code or 0)
+  cmd.validate()
+  try:
+    res = collect(cmd.cfg, cmd.out, force=cmd.force, progress=cmd.progress, max_seconds=cmd.max_seconds)
+  except OutOfTime as e:
+    print(f"{PROG}: {e}", file=sys.stderr)
+    return EXIT_OUT_OF_TIME
+  ref = res["reference_returns"]
+  print(f"{PROG}: {cmd.cfg.env} {cmd.cfg.recipe}: wrote {cmd.out}/offline.hdf5 ({res['rows']['offline']} rows, "
+        f"{res['rows']['offline_expert']} expert) and {cmd.out}/expert.hdf5 ({res['rows']['expert']} rows) in "
+        f"{res['seconds']['total']:.0f} s (training {res['seconds']['train']:.0f} s); returns: random "
+        f"{ref['random']:.1f}, medium {res['medium']['return']:.1f}, expert {ref['expert']:.1f}")
+  return 0
+
+
+# --- benchmark: our collector's PPO rate against bare brax ppo.train --------------------------------------------
+
+def benchmark(folder, epochs: int = 2) -> dict:
+  """Env steps per second of the finished collection in `folder` (its PPO run and the whole collection) next to
+  `brax.training.agents.ppo.train` called directly on the same env with the same settings, in this process.
+
+  ours_steady_sps: median of brax's own training/sps over our run's checkpoint intervals, each segment's first
+  (which includes compilation) left out; ours_train_sps: PPO env steps / PPO wall time (compilation, segment
+  restarts, checkpoint files included); ours_collection_sps: PPO env steps / the whole collection's time (plus the
+  evaluation and writing the files); bare_steady_sps: bare ppo.train's last interval (`epochs` intervals of our
+  segments' size)."""
+  import envs
+  folder = Path(folder)
+  meta = json.loads((folder / "collect.json").read_text())
+  if "results" not in meta:
+    raise UserError(f"{folder}: not a finished collection (collect.json has no results)")
+  res = meta.pop("results")
+  cfg = configs.from_dict(D4RLCollectConfig, runs.comparable(meta))
+  done = json.loads((folder / "training" / "done.json").read_text())
+  records = [json.loads(line) for line in (folder / "training" / "metrics.jsonl").read_text().splitlines()]
+  firsts = {min(r["step"] for r in records if r["segment"] == k) for k in {r["segment"] for r in records}}
+  steady = [r["training/sps"] for r in records if r["step"] not in firsts] or [r["training/sps"] for r in records]
+  trained = ppo_expert.PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in done["ppo"].items()})
+  collection_s = done["train_seconds"] + res["seconds"]["total"] - res["seconds"]["train"]
+  env = envs.make(cfg.env, episode_length=cfg.episode_length)
+  bare = ppo_expert.bare_ppo_rate(env, trained, cfg.episode_length, epochs=epochs)
+  out = {"env": cfg.env, "ours_steady_sps": float(np.median(steady)),
+         "ours_train_sps": done["total_steps"] / done["train_seconds"],
+         "ours_collection_sps": done["total_steps"] / collection_s, "ours_steps": done["total_steps"],
+         "ours_train_s": done["train_seconds"], "ours_collection_s": collection_s, **bare}
+  out["ratio_steady"] = out["ours_steady_sps"] / out["bare_steady_sps"]
+  out["ratio_train"] = out["ours_train_sps"] / out["bare_steady_sps"]
+  out["ratio_collection"] = out["ours_collection_sps"] / out["bare_steady_sps"]
+  return out
+
+
+if __name__ == "__main__":
+  _p = argparse.ArgumentParser(description="benchmark a finished D4RL collection's PPO against bare brax ppo.train")
+  _p.add_argument("--bench", required=True, metavar="DIR", help="a finished collection folder (the one that trained)")
+  _p.add_argument("--epochs", type=int, default=2, help="checkpoint intervals of bare ppo.train to time")
+  _p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
+  _a = _p.parse_args()
+  _r = benchmark(_a.bench, _a.epochs)
+  print(f"BENCH {_r['env']}: ours (brax ppo.train in segments) steady {_r['ours_steady_sps']:,.0f} env steps/s, "
+        f"training end to end {_r['ours_train_sps']:,.0f}, whole collection {_r['ours_collection_sps']:,.0f} | bare "
+        f"ppo.train steady {_r['bare_steady_sps']:,.0f} (first interval {_r['bare_sps'][0]:,.0f}) | ratio ours/bare: "
+        f"steady {_r['ratio_steady']:.3f}, training {_r['ratio_train']:.3f}, collection {_r['ratio_collection']:.3f}")
+  if _a.json:
+    from doi_jax.fileio import write_json
+    write_json(_a.json, _r)

@@ -1,0 +1,105 @@
+#!/usr/bin/env bash
+# D4RL locomotion data on one GPU, in as many device calls as it takes (each resumes where the last stopped):
+#   bash experiments/gpu_d4rl_collect.sh [SECONDS] [ENV ...]      (default 480 s; walker2d halfcheetah ant)
+# For each env: `doi collect --config d4rl --recipe mixture` trains the Brax-PPO expert (Brax's published settings,
+# doi_jax/collection/ppo_expert.py) into $D/ENV-mixture/training, in 5 segments, stopping between segments before
+# the call's time is up (exit 3 = run again); then the recipes random, medium and expert are re-collected from that
+# training folder (--ppo-checkpoint, no training). Every step prints its wall time ("TIME ..."). Once an env's data
+# exist and time is left, a benchmark runs bare brax ppo.train on the same env with the same settings and prints
+# "BENCH ...": our PPO env steps/s (steady, end to end, whole collection) against it, and their ratios
+# (doi_jax.collection.d4rl.benchmark) -> $OUT/d4rl_bench_ENV.json.
+# After every call the small part (each ENV-mixture/training: policies, segments, metrics, evaluation; every
+# collect.json; the bench JSONs) is packed into $OUT/d4rl_small.tgz: carried back as .carry/d4rl_small.tgz, a fresh
+# machine continues from the finished segments (the .hdf5 files are re-collected from the kept policies, same bytes).
+# CONFIG picks the named config (default d4rl; d4rl_smoke: a CPU check of this script). COLLECT_ARGS (word-split)
+# is added to every `doi collect`, e.g. "--ppo.segments 10" if one segment does not fit a call (the TIME lines and
+# "ppo segment k/5 done: ... s" say how long they take; a changed config needs a fresh $D or --force).
+set -uo pipefail
+budget=${1:-480}
+shift || true
+envs_list=("$@")
+[ ${#envs_list[@]} -gt 0 ] || envs_list=(walker2d halfcheetah ant)
+start=$(date +%s)
+left() { echo $(( budget - ($(date +%s) - start) )); }
+[ "${NO_GPU_SETUP:-0}" = 1 ] || { source experiments/gpu_setup.sh || exit 1; }
+export PYTHONUNBUFFERED=1
+D=${DATA:-data/d4rl}; PY=${PY:-python3}; OUT=${OUT:-/tmp/out}; mkdir -p "$OUT" "$D"
+# One persistent XLA cache for every call and process: a resumed segment, the second ppo.train of a run and the
+# re-collections reuse the compiled programs instead of compiling them again.
+export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$D/.jax_cache}
+log="$OUT/gpu_d4rl_collect.log"
+if [ -e .carry/d4rl_small.tgz ] && [ ! -e "$D/.unpacked" ]; then
+  tar xzf .carry/d4rl_small.tgz -C "$D" && touch "$D/.unpacked" && echo "[carry] unpacked into $D" | tee -a "$log"
+fi
+nvidia-smi --query-gpu=name,memory.total --format=csv,noheader 2>/dev/null | sed 's/^/[gpu] /' | tee -a "$log"
+pack() {  # the PPO runs (policies, segments, metrics, evaluation) and every collect.json; no .hdf5, no copies
+  (cd "$D" && tar czf "$OUT/d4rl_small.tgz" --exclude='.*.tmp' $(ls -d ./*-mixture/training 2>/dev/null) \
+      $(ls ./*-*/collect.json ./bench_*.json 2>/dev/null)) 2>/dev/null
+  cp "$D"/bench_*.json "$OUT"/ 2>/dev/null || true
+}
+finished() { [ -e "$1/offline.hdf5" ] && [ -e "$1/expert.hdf5" ] && grep -q '"results"' "$1/collect.json" 2>/dev/null; }
+status=0
+for env in "${envs_list[@]}"; do
+  for recipe in mixture random medium expert; do
+    dir="$D/$env-$recipe"
+    if finished "$dir"; then echo "[done] $dir" | tee -a "$log"; continue; fi
+    t_left=$(left)
+    if (( t_left < 90 )); then
+      echo "[stop] $(date +%T) time is up; run again to continue" | tee -a "$log"; status=3; break 2
+    fi
+    extra=()
+    [ "$recipe" = mixture ] || extra=(--ppo-checkpoint "$D/$env-mixture/training")
+    t0=$(date +%s)
+    echo "[collect] $(date +%T) $env $recipe for at most $(( t_left - 30 ))s" | tee -a "$log"
+    timeout $(( t_left - 30 )) $PY -m doi_jax.cli collect --config "${CONFIG:-d4rl}" --env "$env" --recipe "$recipe" --out "$dir" \
+        --no-progress --max-seconds $(( t_left > 91 ? t_left - 90 : 1 )) "${extra[@]}" ${COLLECT_ARGS:-} 2>&1 \
+      | grep -v warp | grep -v "^W[0-9]" | tail -30 | tee -a "$log"
+    rc=${PIPESTATUS[0]}
+    echo "TIME $env $recipe: $(( $(date +%s) - t0 )) s (exit $rc)" | tee -a "$log"
+    pack
+    if [ "$rc" = 3 ] || [ "$rc" = 124 ]; then
+      echo "[stop] $env: PPO training stopped for time; run this script again to continue" | tee -a "$log"; status=3; break 2
+    elif [ "$rc" != 0 ]; then
+      status=$rc; break 2
+    fi
+  done
+  bench="$D/bench_$env.json"
+  if [ -e "$bench" ]; then
+    $PY - "$bench" <<'EOF' | tee -a "$log"
+import json, sys
+r = json.load(open(sys.argv[1]))
+print(f"BENCH {r['env']} (earlier call): ours steady {r['ours_steady_sps']:,.0f} env steps/s, training end to end "
+      f"{r['ours_train_sps']:,.0f}, collection {r['ours_collection_sps']:,.0f} | bare ppo.train steady "
+      f"{r['bare_steady_sps']:,.0f} | ratio ours/bare: steady {r['ratio_steady']:.3f}, training "
+      f"{r['ratio_train']:.3f}, collection {r['ratio_collection']:.3f}")
+EOF
+  elif finished "$D/$env-mixture"; then
+    # bare ppo.train runs 2 of our checkpoint intervals: about 2/4 of one segment, plus its compilation
+    need=$($PY -c "import json; s = json.load(open('$D/$env-mixture/training/done.json'))['segments']
+print(int(max(r['seconds'] for r in s) * 0.6 + 120))")
+    if (( $(left) > need + 30 )); then
+      t0=$(date +%s)
+      echo "[bench] $(date +%T) $env: bare brax ppo.train (needs ~${need}s)" | tee -a "$log"
+      timeout $(( $(left) - 20 )) $PY -m doi_jax.collection.d4rl --bench "$D/$env-mixture" --json "$bench" 2>&1 \
+        | grep -v warp | grep -v "^W[0-9]" | tail -3 | tee -a "$log"
+      echo "TIME $env bench: $(( $(date +%s) - t0 )) s" | tee -a "$log"
+      pack
+    else
+      echo "[bench] $env: skipped for time (needs ~${need}s, $(left)s left); runs on the next call" | tee -a "$log"
+    fi
+  fi
+done
+# The reference returns so far (normalised score = 100 (R - random) / (expert - random)).
+$PY - "$D" <<'EOF' | tee -a "$log"
+import json, pathlib, sys
+for f in sorted(pathlib.Path(sys.argv[1]).glob("*-*/collect.json")):
+  r = json.loads(f.read_text()).get("results")
+  if r:
+    ref = r["reference_returns"]
+    print(f"[returns] {f.parent.name}: random {ref['random']:.1f}, expert {ref['expert']:.1f}, medium "
+          f"{r['medium']['return']:.1f} (checkpoint {r['medium']['checkpoint']:,}, "
+          f"{r['medium']['fraction_of_expert'] or float('nan'):.2f} of the expert); PPO {r['ppo']['total_steps']:,} steps in "
+          f"{r['ppo']['train_seconds']:.0f} s; rows {r['rows']}")
+EOF
+echo "[total] $(( $(date +%s) - start )) s, exit $status" | tee -a "$log"
+exit $status

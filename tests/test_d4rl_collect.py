@@ -1,0 +1,327 @@
+"""`doi collect --env walker2d --recipe ...`: the Brax-PPO expert, its kept checkpoints, the four recipes' files,
+the reference returns, resumption (PPO segments under a time limit, a kill while writing) and byte-identical
+re-collection from the saved PPO parameters; plus clear messages for bad input.
+
+CPU budget: the two MJX programs (PPO's training epoch, the rollout) are built once, in ONE subprocess
+(`collection`) that runs every collection of the module in a row, with XLA's CPU optimisations off (`FAST_XLA`, as
+tests/test_d4rl_envs.py: these programs run a few steps, so building them is what costs). The PPO segment logic (resume, time limit, a segment killed half-way) is
+tested with a stand-in for brax's ppo.train; the other tests compile nothing.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import filecmp
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import envs
+from doi_jax import collect
+from doi_jax.collection import d4rl, ppo_expert
+from doi_jax.dataset import load_pair
+from doi_jax.errors import UserError
+
+ENV = "walker2d"
+SMOKE = d4rl.named("d4rl_smoke", ENV)
+T = SMOKE.episode_length
+FAST_XLA = "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"
+COMMON = ["--env", ENV, "--config", "d4rl_smoke", "--no-progress"]
+
+# Runs in the subprocess: every collection of this module, in order; prints what it saw between them as JSON.
+SCRIPT = r"""
+import json, sys
+from pathlib import Path
+from doi_jax import collect
+from doi_jax.collection import d4rl
+root, common = Path(sys.argv[1]), json.loads(sys.argv[2])
+seen = {}
+mix = root / "mixture"
+seen["rc_mixture"] = collect.main(common + ["--recipe", "mixture", "--out", str(mix)])
+src = str(mix / "training")
+# 2. A re-collection from the saved PPO parameters, killed while writing offline.hdf5, then resumed.
+cfg = d4rl.named("d4rl_smoke", "walker2d")
+cfg = d4rl.configs.replace(cfg, {"recipe": "mixture", "ppo_checkpoint": src})
+def kill(which, chunk):
+  if which == 0 and chunk == 1:
+    raise KeyboardInterrupt
+try:
+  d4rl.collect(cfg, root / "re_mixture", progress=False, interrupt=kill)
+except KeyboardInterrupt:
+  seen["after_kill"] = sorted(p.name for p in (root / "re_mixture").iterdir())
+seen["rc_re_mixture"] = collect.main(common + ["--recipe", "mixture", "--out", str(root / "re_mixture"),
+                                               "--ppo-checkpoint", src])
+# 3. The other recipes from the same expert.
+for recipe in ("random", "medium", "expert"):
+  seen["rc_" + recipe] = collect.main(common + ["--recipe", recipe, "--out", str(root / recipe),
+                                                "--ppo-checkpoint", src])
+print("SEEN " + json.dumps(seen))
+"""
+
+
+@pytest.fixture(scope="module")
+def collection(tmp_path_factory):
+  root = tmp_path_factory.mktemp("d4rl")
+  env = dict(os.environ, JAX_PLATFORMS="cpu", XLA_FLAGS=FAST_XLA, JAX_COMPILATION_CACHE_DIR=str(root / "jax_cache"),
+             JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5")
+  r = subprocess.run([sys.executable, "-c", SCRIPT, str(root), json.dumps(COMMON)], env=env, capture_output=True,
+                     text=True, timeout=900)
+  assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-6000:]
+  seen = json.loads(next(line for line in r.stdout.splitlines() if line.startswith("SEEN "))[5:])
+  return root, seen
+
+
+def _results(folder):
+  return json.loads((folder / "collect.json").read_text())["results"]
+
+
+def test_ppo_run_keeps_its_checkpoints(collection):
+  root, seen = collection
+  assert all(v == 0 for k, v in seen.items() if k.startswith("rc_")), seen
+  training = root / "mixture" / "training"
+  plan = ppo_expert.planned_steps(SMOKE.ppo)
+  done = json.loads((training / "done.json").read_text())
+  per = plan["steps_per_segment"] // plan["checkpoints_per_segment"]
+  assert done["total_steps"] == plan["total"] == 2 * per >= SMOKE.ppo.num_timesteps
+  assert ppo_expert.policy_steps(training) == done["checkpoints"] == [0, per, 2 * per]
+  steps = [json.loads(line)["step"] for line in (training / "metrics.jsonl").read_text().splitlines()]
+  assert steps == [per, 2 * per]  # brax's progress_fn, once per checkpoint interval
+  # Small files (policy: normaliser + MLP), restorable into this config's networks.
+  assert max(f.stat().st_size for f in (training / "policies").iterdir()) < 100_000
+  stack = ppo_expert.load_policies(training, SMOKE.ppo, 17, 6, done["checkpoints"])
+  assert stack["policy"]["params"]["hidden_0"]["kernel"].shape == (3, 17, 8)
+  with pytest.raises(UserError, match="do not fit this config's networks"):
+    ppo_expert.load_policies(training, dataclasses.replace(SMOKE.ppo, policy_hidden_sizes=(4,)), 17, 6, [0])
+
+
+def test_ppo_segments_resume_under_a_time_limit_and_after_a_kill(tmp_path, monkeypatch):
+  # brax's ppo.train replaced by a stand-in with its callback contract: policy_params_fn at step 0 and after each
+  # of num_evals - 1 intervals, progress_fn after each; params (normaliser, policy, value) move by `seed + 1`.
+  import jax
+  from doi_jax import brax_compat
+  brax_compat.install()
+  from brax.training.agents.ppo import train as brax_ppo
+  p = dataclasses.replace(SMOKE.ppo, num_checkpoints=4, segments=2, num_timesteps=4 * 160)
+  env = type("Env", (), {"observation_size": 17, "action_size": 6})()
+  calls, kill = [], {}
+
+  def fake_train(environment, num_timesteps, num_evals, seed, restore_params, progress_fn, policy_params_fn, **kw):
+    calls.append({"seed": seed, "restored": restore_params is not None})
+    t = ppo_expert.params_template(p, 17, 6)
+    params = restore_params or (t["normalizer"], t["policy"], t["value"])
+    for i in range(num_evals):
+      if i:
+        params = jax.tree.map(lambda x: x + (seed + 1), params)
+        progress_fn(i * num_timesteps // (num_evals - 1), {"training/sps": 1.0})
+      policy_params_fn(i * num_timesteps // (num_evals - 1), None, params)
+      if kill.get("at") == (seed, i):
+        raise KeyboardInterrupt
+    return None, params, {}
+
+  monkeypatch.setattr(brax_ppo, "train", fake_train)
+  root = tmp_path / "training"
+  with pytest.raises(ppo_expert.OutOfTime, match="after PPO segment 1 of 2 .320 env steps"):
+    ppo_expert.train(env, ENV, p, root, 10, deadline=0.0)  # passed: one segment runs, then it stops
+  assert sorted(f.name for f in (root / "segments").iterdir()) == ["0.json", "0.msgpack"]
+  kill["at"] = (1, 1)  # segment 1 killed after its first interval: a checkpoint and a log line past its start
+  with pytest.raises(KeyboardInterrupt):
+    ppo_expert.train(env, ENV, p, root, 10)
+  assert ppo_expert.policy_steps(root) == [0, 160, 320, 480] and not (root / "done.json").exists()
+  kill.clear()
+  done = ppo_expert.train(env, ENV, p, root, 10)
+  assert calls == [{"seed": 0, "restored": False}, {"seed": 1, "restored": True}, {"seed": 1, "restored": True}]
+  assert done["total_steps"] == 640 and done["checkpoints"] == [0, 160, 320, 480, 640]
+  assert [json.loads(line)["step"] for line in (root / "metrics.jsonl").read_text().splitlines()] == [160, 320, 480,
+                                                                                                      640]
+  # Segment 1 started from segment 0's end: the last policy moved by 2 x 1 (seed 0) + 2 x 2 (seed 1).
+  t = ppo_expert.params_template(p, 17, 6)
+  last = ppo_expert.load_policies(root, p, 17, 6, [640])["policy"]
+  np.testing.assert_allclose(jax.tree.leaves(last)[0][0], np.asarray(jax.tree.leaves(t["policy"])[0]) + 6, rtol=1e-6)
+  assert ppo_expert.train(env, ENV, p, root, 10) == done and len(calls) == 3  # finished: nothing runs
+  with pytest.raises(ppo_expert.OutOfTime):
+    ppo_expert.train(env, ENV, dataclasses.replace(p, learning_rate=1.0), tmp_path / "other", 10, deadline=0.0)
+  with pytest.raises(UserError, match="another config"):  # a half-trained folder of other settings is refused
+    ppo_expert.train(env, ENV, p, tmp_path / "other", 10)
+
+
+def test_files_validate_with_the_projects_loader(collection):
+  root, _ = collection
+  for recipe in d4rl.RECIPES:
+    folder = root / recipe
+    offline, expert = load_pair(folder)
+    assert offline.num_rows == SMOKE.offline_episodes * T
+    assert expert.observations.shape == (SMOKE.expert_episodes * T, 17)
+    assert offline.obs_dim == 17 and offline.act_dim == 6 and np.abs(offline.actions).max() <= 1.0
+    assert offline.env_name == ENV and offline.projection.tolist() == envs.projection(ENV)
+    assert offline.attrs["obs_names"] == envs.observation_names(ENV) and offline.attrs["recipe"] == recipe
+    assert offline.attrs["kind"] == "offline" and expert.attrs["kind"] == "expert"
+    for key in ("checkpoint", "is_expert", "qpos", "qvel", "base_height"):
+      assert key in offline.infos
+    assert offline.infos["qpos"].shape == (offline.num_rows, 9)
+    # Episode structure: s' is the next row's s inside an episode; every window of T rows ends one.
+    cont = np.all(offline.next_observations[:-1] == offline.observations[1:], axis=1)
+    assert np.all(cont | offline.init_mask[1:])
+    assert (offline.terminals | offline.timeouts).reshape(-1, T)[:, -1].all()
+    assert not np.any(offline.terminals & offline.timeouts)
+    # The row's qpos is the state the observation shows (walker2d: obs[1:8] = the angles qpos[2:]).
+    np.testing.assert_allclose(offline.observations[:, 1:8], offline.infos["qpos"][:, 2:], atol=1e-5)
+
+
+def test_recipes_rows_expert_shares_and_attributes(collection):
+  root, _ = collection
+  res = _results(root / "mixture")
+  steps = [int(s) for s in sorted(res["checkpoint_returns"], key=int)]
+  last = steps[-1]
+  n_exp = round(SMOKE.offline_episodes * SMOKE.expert_share)
+  for recipe in d4rl.RECIPES:
+    offline, expert = load_pair(root / recipe)
+    ckpt, is_exp = offline.infos["checkpoint"], offline.infos["is_expert"].astype(bool)
+    r = _results(root / recipe)
+    if recipe == "random":
+      assert np.all(ckpt == -1) and not is_exp.any()
+    elif recipe == "medium":
+      assert np.all(ckpt == r["medium"]["checkpoint"]) and not is_exp.any()
+    elif recipe == "expert":
+      assert np.all(ckpt == last) and is_exp.all()
+    else:  # random windows first, then the expert's: the stated share
+      assert is_exp.sum() == n_exp * T == r["rows"]["offline_expert"]
+      assert np.all(is_exp.reshape(-1, T)[-n_exp:]) and not is_exp[:-n_exp * T].any()
+      assert np.all(ckpt[is_exp] == last) and np.all(ckpt[~is_exp] == -1)
+    assert np.all(expert.infos["is_expert"]) and np.all(expert.infos["checkpoint"] == last)
+    assert offline.attrs["expert_checkpoint"] == last and offline.attrs["ppo_checkpoints"] == steps
+    assert r["rows"] == {"offline": offline.num_rows, "offline_expert": int(is_exp.sum()),
+                         "expert": expert.observations.shape[0]}
+  # medium: the checkpoint (not the last) whose return is nearest 1/3 of the expert's.
+  returns = [res["checkpoint_returns"][str(s)] for s in steps]
+  target = res["reference_returns"]["expert"] / 3
+  want = steps[int(np.argmin([abs(x - target) for x in returns[:-1]]))]
+  assert res["medium"]["checkpoint"] == want == load_pair(root / "medium")[0].attrs["medium_checkpoint"]
+
+
+def test_reference_returns_are_recorded(collection):
+  root, _ = collection
+  res = _results(root / "mixture")
+  ref = res["reference_returns"]
+  ev = json.loads((root / "mixture" / "training" / "evaluation.json").read_text())
+  assert ref == {"random": ev["random"]["mean"], "expert": ev["expert"]["mean"]}
+  assert ev["random"]["episodes"] == ev["expert"]["episodes"] == SMOKE.reference_episodes == res["reference_episodes"]
+  assert all(np.isfinite(v) for v in ref.values()) and "normalized_score" in res
+  assert 0 < ev["random"]["mean_length"] <= T and ev["expert"]["mean_length"] <= T
+  for recipe in d4rl.RECIPES:  # the same expert, seed and episodes: the same references in every folder
+    assert _results(root / recipe)["reference_returns"] == ref
+    assert json.loads(load_pair(root / recipe)[0].attrs["reference_returns"]) == ref
+  meta = json.loads((root / "mixture" / "collect.json").read_text())
+  assert meta["provenance"]["package"] == "doi-jax" and meta["recipe"] == "mixture"
+  assert res["ppo"]["total_steps"] == ppo_expert.planned_steps(SMOKE.ppo)["total"]
+  assert "overridden here" in res["ppo"]["hyperparameter_source"]  # the smoke config is not Brax's settings
+
+
+def test_recollection_from_saved_ppo_params_gives_identical_bytes(collection):
+  root, seen = collection
+  assert seen["after_kill"] == ["collect.json", "training"]  # killed while writing: no file, no temp file left
+  for name in d4rl.DATA_FILES:
+    assert filecmp.cmp(root / "mixture" / name, root / "re_mixture" / name, shallow=False), name
+  assert _results(root / "re_mixture")["ppo"]["from"].endswith("mixture/training")
+
+
+def test_finished_collection_is_reused_and_config_changes_refused(collection, tmp_path):
+  root, _ = collection
+  folder = root / "random"
+  with pytest.raises(UserError, match="different config.*seed"):
+    collect.main(COMMON + ["--recipe", "random", "--out", str(folder), "--seed", "1",
+                           "--ppo-checkpoint", str(root / "mixture" / "training")])
+  src = str(root / "mixture" / "training")
+  with pytest.raises(UserError, match="networks do not match.*policy_hidden_sizes"):
+    collect.collect_dataset(tmp_path / "a", "d4rl_smoke", env=ENV, ppo_checkpoint=src,
+                            ppo={"policy_hidden_sizes": (4,)}, progress=False)
+  with pytest.raises(UserError, match="trained on env 'walker2d'.*'halfcheetah'"):
+    collect.collect_dataset(tmp_path / "b", "d4rl_smoke", env="halfcheetah", ppo_checkpoint=src, progress=False)
+  assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+# --- no simulation below ------------------------------------------------------------------------------------------
+
+def test_bad_input_names_the_option(tmp_path):
+  out = ["--out", str(tmp_path / "x")]
+  cases = [
+      (["--env", "hopper", "--recipe", "mixture"], r"--env 'hopper' is not a D4RL locomotion env; known: walker2d"),
+      (["--recipe", "mixture"], "--env NAME is required"),
+      (["--env", ENV, "--recipe", "bogus"], r"--recipe 'bogus' is unknown; choose from random, medium, expert, mix"),
+      (["--env", ENV, "--recipe", "mixture", "--expert-share", "0"], r"--expert-share must be in \(0, 1\)"),
+      (["--env", ENV, "--recipe", "mixture", "--expert-share", "1.5"], r"--expert-share must be in \(0, 1\)"),
+      (["--env", ENV, "--recipe", "mixture", "--expert-share", "0.01"], "--expert-share 0.01 .* gives 0 expert"),
+      (["--env", ENV, "--recipe", "mixture", "--offline-episodes", "0"], "--offline-episodes must be >= 1"),
+      (["--env", ENV, "--recipe", "medium", "--medium-fraction", "1"], r"--medium-fraction must be in \(0, 1\)"),
+      (["--env", ENV, "--recipe", "mixture", "--ppo.batch-size", "3"], "--ppo.batch-size x --ppo.num-minibatches"),
+      (["--env", ENV, "--recipe", "mixture", "--ppo.segments", "3"], "--ppo.num-checkpoints .* multiple of --ppo.segm"),
+      (["--env", ENV, "--recipe", "mixture", "--ppo-checkpoint", str(tmp_path / "nope")], "--ppo-checkpoint .*not a"),
+      (["--env", ENV, "--recipe", "mixture", "--ppo-checkpoint", str(tmp_path)], "done.json missing"),
+      (["--env", ENV, "--recipe", "mixture", "--max-seconds", "-1"], "--max-seconds must be >= 0"),
+      (["--env", ENV, "--config", "nope"], "unknown config 'nope'; known: d4rl, d4rl_smoke"),
+  ]
+  for argv, message in cases:
+    with pytest.raises(UserError, match=message):
+      collect.main(argv + ["--config", "d4rl_smoke"] + out if "--config" not in argv else argv + out)
+  with pytest.raises(UserError, match="--out DIR is required"):
+    collect.main(COMMON + ["--recipe", "mixture"])
+  with pytest.raises(UserError, match="env= is required"):
+    collect.collect_dataset(tmp_path / "y", "d4rl_smoke", recipe="mixture")
+  full = tmp_path / "full"
+  full.mkdir()
+  (full / "notes.txt").write_text("mine")
+  with pytest.raises(UserError, match="not empty.*--force"):
+    d4rl.prepare_out(full, SMOKE, force=False)
+  assert not any((tmp_path / n).exists() for n in ("x", "y"))
+
+
+def test_command_line_dispatch_and_help(capsys):
+  assert d4rl.wants(["--env", "ant"]) and d4rl.wants(["--recipe", "random"]) and d4rl.wants(["--config", "d4rl"])
+  assert not d4rl.wants(["--config", "default", "--out", "x"]) and not d4rl.wants(["--env", "solo12_locomotion"])
+  assert collect.main(["--env", "ant", "--recipe", "mixture", "--help"]) == 0
+  text = capsys.readouterr().out
+  assert "--recipe" in text and "--ppo.reward-scaling" in text and "4096" in text  # ant's published num_envs
+  cmd = d4rl.parse_command(["--env", "halfcheetah", "--recipe", "expert", "--out", "d", "--ppo.seed", "4"])
+  assert cmd.cfg.ppo == ppo_expert.published("halfcheetah", seed=4) and cmd.cfg.recipe == "expert"
+
+
+def test_published_ppo_settings_and_brax_step_arithmetic():
+  # The values of the sources (ppo_expert.BRAX_PPO_SOURCES), guarded against accidental edits.
+  ant, cheetah, walker = (ppo_expert.published(e) for e in ("ant", "halfcheetah", "walker2d"))
+  assert (ant.reward_scaling, ant.unroll_length, ant.num_updates_per_batch, ant.discounting, ant.entropy_cost,
+          ant.num_envs, ant.batch_size, ant.num_minibatches) == (10, 5, 4, 0.97, 1e-2, 4096, 2048, 32)
+  assert (cheetah.reward_scaling, cheetah.unroll_length, cheetah.num_updates_per_batch, cheetah.discounting,
+          cheetah.entropy_cost, cheetah.num_envs, cheetah.batch_size) == (1, 20, 8, 0.95, 1e-3, 2048, 512)
+  assert (walker.learning_rate, walker.discounting, walker.unroll_length, walker.num_updates_per_batch,
+          walker.entropy_cost, walker.batch_size) == (1e-3, 0.995, 30, 16, 1e-2, 1024)
+  assert ant.policy_hidden_sizes == (32,) * 4 and ant.value_hidden_sizes == (256,) * 5  # brax's defaults
+  for e in d4rl.ENVS:
+    cfg = d4rl.named("d4rl", e)
+    d4rl.validate_config(cfg)
+    plan = ppo_expert.planned_steps(cfg.ppo)
+    assert cfg.ppo.num_timesteps <= plan["total"] <= 1.06 * cfg.ppo.num_timesteps, (e, plan)
+    assert cfg.episode_length == 1000 and cfg.ppo.num_checkpoints == 20
+  assert ppo_expert.planned_steps(walker)["total"] == walker.num_timesteps == 60 * 983_040
+  # brax's own formula (ppo/train.py) for one of our segments: ceil(T / (evals x steps x max(resets, 1))) steps.
+  p = ppo_expert.planned_steps(ant)
+  assert p["training_steps_per_epoch"] == -(-(ant.num_timesteps // 5) // (4 * 327_680))
+  # SMODICE's mixture counts: 1000 random + 200 expert episodes, walker2d 1000 + 100; one expert trajectory as D_E.
+  assert [(c.offline_episodes - d4rl.expert_windows(c), d4rl.expert_windows(c), c.expert_episodes)
+          for c in (d4rl.named("d4rl", e) for e in ("halfcheetah", "ant", "walker2d"))] == [(1000, 200, 1)] * 2 + [
+              (1000, 100, 1)]
+  with pytest.raises(UserError, match="would run .* env steps"):
+    ppo_expert.validate(dataclasses.replace(walker, num_resets_per_eval=10))
+
+
+def test_plan_and_medium_choice():
+  cfg = dataclasses.replace(SMOKE, offline_episodes=10, expert_share=0.3, expert_episodes=3, deterministic=True)
+  for recipe, rows in {"random": [(-1, 0, 0)] * 10, "medium": [(1, 1, 0)] * 10, "expert": [(4, 1, 1)] * 10,
+                       "mixture": [(-1, 0, 0)] * 7 + [(4, 1, 1)] * 3}.items():
+    specs = d4rl.plan(dataclasses.replace(cfg, recipe=recipe), medium=1, expert=4)
+    assert specs["offline"].tolist() == [list(r) for r in rows] and specs["expert"].tolist() == [[4, 1, 1]] * 3
+  assert d4rl.pick_medium([0.0, 10.0, 35.0, 80.0, 100.0], 100.0, 1 / 3) == 2
+  assert d4rl.pick_medium([0.0, 90.0, 100.0], 100.0, 1 / 3) == 0     # the expert itself is never "medium"
+  assert d4rl.pick_medium([5.0, 100.0], 100.0, 1 / 3) == 0
