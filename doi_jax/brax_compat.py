@@ -13,8 +13,10 @@ import numpy as np
 def _device_put_replicated(x, devices):
   """`x` stacked once per device on a new leading axis, each device holding its slice (pmap layout)."""
   devices = list(devices)
-  sharding = jax.sharding.NamedSharding(jax.sharding.Mesh(np.asarray(devices), ("devices",)),
-                                        jax.sharding.PartitionSpec("devices"))
+  # The axis is named as brax's pmap names it ("i"): an array placed under another name makes the first pmapped
+  # call compile a second time.
+  sharding = jax.sharding.NamedSharding(jax.sharding.Mesh(np.asarray(devices), ("i",)),
+                                        jax.sharding.PartitionSpec("i"))
 
   def put(a):
     a = np.asarray(a)

@@ -12,7 +12,8 @@ import sys
 from doi_jax.errors import UserError
 
 COMMANDS = {
-    "collect": ("doi_jax.collect", "train the DOMINO diversity trainer and write offline.hdf5 / expert.hdf5"),
+    "collect": ("doi_jax.collect", "write offline.hdf5 / expert.hdf5: Solo12 from the DOMINO trainer, or D4RL-like data "
+                "(--env walker2d|halfcheetah|ant --recipe ...) from a Brax-PPO expert"),
     "train": ("doi_jax.train", "train DOI skills offline from a dataset folder (ε sweep in one program)"),
     "eval": ("doi_jax.evaluate", "evaluate a trained run in simulation; write eval.json, figures, videos, report.md"),
     "convert": ("doi_jax.external_data", "convert a D4RL HDF5 file or Minari dataset folder into a data folder"),
