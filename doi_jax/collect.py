@@ -230,16 +230,14 @@ def rows_of_chunk(rows: dict, spec: np.ndarray, valid: int, ckpt_iters) -> dict[
 
 
 def _projection_and_names(env_name: str):
-  try:
-    from envs import solo12
-    names = []
-    for name, sl in sorted(solo12.OBS_SLICES.items(), key=lambda kv: kv[1].start):
-      names += [f"{name}_{i}" for i in range(sl.stop - sl.start)]
-    return list(solo12.PROJECTION_INDICES), names
-  except ImportError:
+  """Π(s) indices and observation names of a registered env, from the env registry (`fake*` test envs: [0, 1, 5])."""
+  import envs
+  if env_name not in envs.names():
     if not env_name.startswith("fake"):
-      raise
+      raise UserError(f"unknown env {env_name!r}; known: {', '.join(envs.names())}")
     return [0, 1, 5], None
+  names = envs.observation_names(env_name)
+  return list(envs.projection(env_name)), None if names is None else list(names)
 
 
 def write_file(path: Path, which: int, specs: np.ndarray, chunk_fn, actors, norms, cfg, attrs: dict,
