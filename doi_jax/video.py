@@ -1,8 +1,9 @@
 """Videos of evaluation rollouts: one clip per skill and a strip that tiles all skills side by side.
 
-Frames come from `envs.solo12.render_frames` applied to the qpos that the MJX rollout recorded, so the video shows
-exactly the simulated episode that the metrics were computed on. mp4 (H.264 via imageio-ffmpeg) by default, gif
-when the path ends in `.gif`.
+Frames come from the env's renderer (`envs.render_fn(env_name)`: Solo12, walker2d, halfcheetah, ant, or a renderer
+registered with `envs.register(..., render=fn)`) applied to the qpos that the MJX rollout recorded, so the video
+shows exactly the simulated episode that the metrics were computed on. mp4 (H.264 via imageio-ffmpeg) by default,
+gif when the path ends in `.gif`; `doi eval` writes them at the env's control rate (1 / dt: Solo12 50 fps).
 
 MuJoCo's renderer needs an OpenGL backend, named by `MUJOCO_GL` before mujoco is first imported: `osmesa` (software,
 Debian package libosmesa6), `egl` (a GPU driver, or Mesa's EGL), or `disabled` (no rendering; everything else in
@@ -152,12 +153,16 @@ def count_frames(path: str | os.PathLike) -> int:
 
 
 def render_clips(qpos: np.ndarray, height: int = 240, width: int = 320, render_fn=None,
-                 **scene) -> list[np.ndarray]:
+                 env_name: str = "solo12_locomotion", **scene) -> list[np.ndarray]:
   """Renders `qpos [P, T, nq]` (one recorded episode per policy) → P clips `[T, H, W, 3]`.
 
-  `scene`: the obstacle's geometry (`obstacle_height`, `obstacle_width`, …) as in the simulated env.
-  `render_fn` defaults to `envs.solo12.render_frames` (imported lazily: importing mujoco decides the GL backend).
+  `scene`: the obstacle's geometry (`obstacle_height`, `obstacle_width`, …) as in the simulated env (renderers of
+  envs without one ignore it). `render_fn` defaults to `envs.render_fn(env_name)` (looked up lazily: importing
+  mujoco decides the GL backend); RuntimeError when that env has no renderer.
   """
   if render_fn is None:
-    from envs.solo12 import render_frames as render_fn
+    import envs
+    render_fn = envs.render_fn(env_name)
+    if render_fn is None:
+      raise RuntimeError(f"env {env_name!r} has no renderer (envs.register(..., render=fn)): no frames")
   return [np.asarray(render_fn(np.asarray(q), height=height, width=width, **scene)) for q in qpos]

@@ -126,13 +126,20 @@ def test_shapes_under_jit_and_vmap(rollouts, name):
   chex.assert_shape(info["projection"], (T, B, len(LAYOUTS[name]["projection"])))
   chex.assert_type([s0.obs, obs, reward, done, info["truncation"], info["qpos"]], np.float32)
   chex.assert_type([s0.info["steps"], info["steps"]], np.int32)
-  assert set(s0.info) == set(r["final"].info) == {"steps", "truncation", "qpos", "qvel", "base_height", "projection"}
+  assert set(s0.info) == set(r["final"].info) == {"steps", "truncation", "qpos", "qvel", "base_height", "projection",
+                                                  "phi"}
   assert set(s0.metrics) == set(metrics) and all(np.asarray(v).dtype == np.float32 for v in metrics.values())
   assert r["actions"].shape == (T, B, n_act)
   # reset: nothing done yet; the info's projection is the observation's PROJECTION entries
   np.testing.assert_array_equal(s0.done, 0.0)
   np.testing.assert_array_equal(s0.info["steps"], 0)
   np.testing.assert_array_equal(info["projection"], obs[..., np.asarray(LAYOUTS[name]["projection"])])
+  # φ of doi eval's successor representation: the observation's qvel entries (walker2d's clipped ones)
+  phi = LAYOUTS[name]["phi"]
+  assert [LAYOUTS[name]["obs_names"][i] for i in phi] == list(LAYOUTS[name]["phi_names"])
+  assert all(n.endswith("_vel") or n[:7] in ("torso_v", "torso_w") for n in LAYOUTS[name]["phi_names"])
+  assert len(phi) == NV[name]
+  np.testing.assert_array_equal(info["phi"], obs[..., np.asarray(phi)])
 
 
 @pytest.mark.parametrize("name", NAMES)

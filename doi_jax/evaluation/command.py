@@ -53,7 +53,7 @@ class EvalConfig:
   video: bool = True
   """Render videos of the skills (--no-video skips them and needs no OpenGL)."""
   video_steps: int = 150
-  """Frames per video (50 fps: 150 = 3 s)."""
+  """Frames per video, one per control step (Solo12 50 fps: 150 = 3 s)."""
   video_epsilons: str = "max"
   """Which ε get per-skill videos: "max" (the most diverse), "all", or comma-separated ε values."""
   video_format: str = "mp4"
@@ -166,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
       videos = make_videos(main_res, cfg, out_dir / "videos")
       log(f"{len(videos)} videos in {time.time() - t0:.1f} s")
     except Exception as e:  # a missing GL backend must not cost the numbers: report it and write the rest
-      hint = ("" if any(k in str(e) for k in ("OpenGL", "imageio-ffmpeg"))  # those errors say what to install
+      hint = ("" if any(k in str(e) for k in ("OpenGL", "imageio-ffmpeg", "no renderer"))  # they say what to do
               else "for videos install libosmesa6 or use MUJOCO_GL=egl on a GPU; ")
       msg = (f"videos failed ({type(e).__name__}: {e}); MUJOCO_GL={os.environ.get('MUJOCO_GL')} — {hint}"
              "--no-video skips them")

@@ -18,9 +18,23 @@ import numpy as np
 from doi_jax import configs
 from doi_jax.errors import UserError
 
-SIMULATED_ENVS = ("solo12_locomotion", "solo12_obstacle")
 DEFAULT_ENV = "solo12_locomotion"
 DEFAULT_COMMAND = (1.0, 0.0, 0.0)
+# The env a data env's policies walk in, and its obstacle variant (the obstacle test runs only where there is one)
+LOCOMOTION_ENV = {"solo12_obstacle": "solo12_locomotion"}
+OBSTACLE_ENV = {"solo12_locomotion": "solo12_obstacle", "solo12_obstacle": "solo12_obstacle"}
+
+
+def simulated_envs() -> tuple[str, ...]:
+  """The envs `doi eval` can simulate: every env of the registry (`envs.names()`, user-registered ones too)."""
+  import envs  # cheap: the env modules load only when an env is made
+  return envs.names()
+
+
+def __getattr__(attr: str):
+  if attr == "SIMULATED_ENVS":  # kept as an attribute; computed, so that it includes envs registered later
+    return simulated_envs()
+  raise AttributeError(f"module {__name__!r} has no attribute {attr!r}")
 
 
 def log(msg: str) -> None:
@@ -158,17 +172,17 @@ def data_dir_of(data: str | None, config: dict) -> Path | None:
   return None
 
 
-def env_settings(offline, data_dir: Path | None) -> dict:
+def env_settings(offline, data_dir: Path | None, env_name: str | None = None) -> dict:
   """The env config overrides that reproduce the data's env: the collector's command and episode length (DATA/
   collect.json, overridden by the dataset attrs `command`, `episode_length`), domain randomisation on; without a
-  record, the paper's fixed forward command (1, 0, 0) m/s."""
+  record, the paper's fixed forward command (1, 0, 0) m/s.
+
+  With `env_name`, only the overrides that env takes (`envs.config_fields`): a D4RL env has an episode length but no
+  command and no domain randomisation; an env whose fields are not known in advance gets the episode length only.
+  """
   rec: dict[str, Any] = {}
-  if data_dir is not None and (data_dir / "collect.json").is_file():
-    try:
-      c = json.loads((data_dir / "collect.json").read_text())
-      rec.update({k: c[k] for k in ("command", "episode_length") if k in c})
-    except (OSError, json.JSONDecodeError):
-      pass
+  c = _collect_record(data_dir)
+  rec.update({k: c[k] for k in ("command", "episode_length") if k in c})
   if offline is not None:
     for k in ("command", "episode_length"):
       v = offline.attrs.get(k)
@@ -184,4 +198,67 @@ def env_settings(offline, data_dir: Path | None) -> dict:
     out["episode_length"] = int(rec["episode_length"])
   cmd = rec.get("command")
   out["fixed_command"] = DEFAULT_COMMAND if cmd is None else tuple(float(x) for x in cmd)
+  if env_name is not None:
+    import envs
+    fields = envs.config_fields(env_name)
+    out = {k: v for k, v in out.items() if (k in fields if fields is not None else k == "episode_length")}
   return out
+
+
+def _collect_record(data_dir: Path | None) -> dict:
+  """DATA/collect.json, or {} when there is none or it cannot be read."""
+  if data_dir is None or not (data_dir / "collect.json").is_file():
+    return {}
+  try:
+    c = json.loads((data_dir / "collect.json").read_text())
+  except (OSError, json.JSONDecodeError):
+    return {}
+  return c if isinstance(c, dict) else {}
+
+
+def reference_returns(offline, data_dir: Path | None) -> dict | None:
+  """The data's reference returns for D4RL's normalised score 100·(R − R_random)/(R_expert − R_random):
+  {"random", "expert", "source"}, or None when the data records none (or unusable ones).
+
+  Read from DATA/collect.json (`reference_returns` at the top or under `results`, as the D4RL collection writes it),
+  overridden by the dataset attr `reference_returns` (a JSON object or a dict), as the env settings are. Each value
+  is a number or a summary with a `mean`; the two must be finite and differ.
+  """
+  found = None
+  c = _collect_record(data_dir)
+  for where, v in (("collect.json", c.get("reference_returns")),
+                   ("collect.json results", (c.get("results") or {}).get("reference_returns")
+                    if isinstance(c.get("results"), dict) else None)):
+    ref = _reference(v)
+    if ref is not None:
+      found = {**ref, "source": where}
+      break
+  if offline is not None:
+    v = offline.attrs.get("reference_returns")
+    if isinstance(v, (str, bytes)):
+      try:
+        v = json.loads(v)
+      except json.JSONDecodeError:
+        v = None
+    ref = _reference(v)
+    if ref is not None:
+      found = {**ref, "source": "offline.hdf5 attr reference_returns"}
+  return found
+
+
+def _reference(v) -> dict | None:
+  if not isinstance(v, dict):
+    return None
+  out = {}
+  for k in ("random", "expert"):
+    x = v.get(k)
+    if isinstance(x, dict):
+      x = x.get("mean")
+    try:
+      x = float(x)
+    except (TypeError, ValueError):
+      return None
+    if not np.isfinite(x):
+      return None
+    out[k] = x
+  return out if out["expert"] != out["random"] else None

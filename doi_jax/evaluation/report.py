@@ -73,20 +73,21 @@ def make_figures(res: RunResult, agg: dict, fig_dir: Path, prefix: str = "") -> 
   l1_y, l1_t = "mean over skill pairs of E_{D_O}|η_zi − η_zj|", "Offline diversity: ℓ1 distance between skills' ratios"
   sr_y = "mean over skill pairs of ‖ψ_zi − ψ_zj‖₂"
   sr_t = "Online diversity: distance between successor representations ψ_z (MJX)"
+  has_sr = on is not None and on.get("sr_distance") is not None  # no ψ where the env has no φ
   if not fixed:
     figures.versus_epsilon(fname("fig2b", "fig2b_l1_distance"), x, l1, l1_y, l1_t, xlabel=sw["xlabel"])
-    if on is not None:
+    if has_sr:
       figures.versus_epsilon(fname("fig3a", "fig3a_sr_distance"), x,
                              {"DOI" + (seeds_note or ", 95% bootstrap CI"):
                               _series(agg, "sr_distance", on["sr_distance"])}, sr_y, sr_t, xlabel=sw["xlabel"])
   else:
     pan = [(l1_y, l1_t, l1)]
-    if on is not None:
+    if has_sr:
       pan.append((sr_y, "Online diversity: SR distance (MJX)",
                   {"fixed σ" + (seeds_note or ", 95% bootstrap CI"): _series(agg, "sr_distance", on["sr_distance"])}))
     figures.panels(fname("figS1", "figS1_fixed_sigma_diversity"), x, pan, sw["xlabel"],
                    "Supplementary D: diversity with a fixed multiplier σ(μ_z)")
-  if on is not None:
+  if on is not None and on.get("base_height_std") is not None:
     spread = (np.asarray(agg["return_pct_expert_mean"]["std"]) if agg["return_pct_expert_mean"]["n"] > 1 else None)
     key, stem = ("figS2", "figS2_fixed_sigma_return") if fixed else ("fig3b", "fig3b_return_and_height_std")
     figures.return_and_height_std(fname(key, stem), x, _return_pct(on),
@@ -164,6 +165,11 @@ def make_videos(res: RunResult, cfg: EvalConfig, vid_dir: Path) -> list[str]:
   """Per-skill clips for the chosen sweep entries, the SMODICE expert, a strip tiling expert + skills, and an
   obstacle strip per box height (most diverse entry). Frames are the rollout's episode 0 of each policy."""
   from doi_jax import video
+  import envs
+  env_name = res.summary.get("env")
+  render_fn = envs.render_fn(env_name)
+  if render_fn is None:
+    raise RuntimeError(f"env {env_name!r} has no renderer (envs.register(..., render=fn)): no videos")
   sw = res.summary["sweep"]
   values, labels = np.asarray(sw["values"]), sw["labels"]
   z_count = res.summary["num_skills"]
@@ -173,11 +179,12 @@ def make_videos(res: RunResult, cfg: EvalConfig, vid_dir: Path) -> list[str]:
   made = []
 
   def clips_for(qpos, ids, names, scene=None):
-    raw = video.render_clips(qpos[ids, :steps], cfg.render_height, cfg.render_width, **(scene or {}))
+    raw = video.render_clips(qpos[ids, :steps], cfg.render_height, cfg.render_width, render_fn=render_fn,
+                             **(scene or {}))
     return [video.label(c, n) for c, n in zip(raw, names)]
 
   def write(name, frames):
-    video.write_video(vid_dir / name, frames)
+    video.write_video(vid_dir / name, frames, fps=res.video_fps)
     made.append(name)
 
   exp_clip = clips_for(res.qpos, [ex], ["SMODICE expert"])[0]
@@ -202,6 +209,19 @@ def _ci(x: dict | None, scale: float = 1.0, digits: int = 2) -> str:
   m = x.get("mean", x.get("value"))
   lo, hi = x["ci95"]
   return f"{scale * m:.{digits}f} [{scale * lo:.{digits}f}, {scale * hi:.{digits}f}]"
+
+
+def _heading(d: dict | None) -> str:
+  """A skill's direction of travel (`behaviour.per_skill` of kind "direction")."""
+  if not d:
+    return "–"
+  return f"{d['heading_deg']:.0f} ({d['speed']:.2f})"
+
+
+# Column of each per-entry curve in the across-seeds table (SEED_KEYS first, in this order)
+SEED_COLUMNS = {"l1_pairwise": "ℓ1 of η", "sr_distance": "SR distance", "return_pct_expert_mean": "return % expert",
+                "base_height_std": "base-height std (m)", "normalized_score_mean": "normalised score",
+                "heading_spread_deg": "direction spread (deg)"}
 
 
 def _fig(figs: dict[str, str], key: str, caption: str) -> list[str]:
@@ -246,31 +266,77 @@ def report_sections(s: dict, agg: dict, figs: dict[str, str]) -> list[str]:
 
   on = s["online"]
   if on:
+    from doi_jax.evaluation import behaviour as B
+    beh = B.of(s.get("env"))
+    height = beh.quantity if beh is not None and beh.info_key == "base_height" else "base height"
+    direction = beh is not None and beh.kind == "direction" and on.get(beh.across) is not None
+    scored = "normalized_score_mean" in on
     ex = on["expert"]
+    parts = [f"return {_ci(ex['return'])}"]
+    if ex.get("normalized_score"):
+      parts.append(f"normalised score {_ci(ex['normalized_score'], digits=1)}")
+    if "vel_err" in ex:
+      parts.append(f"|vx − command| {_ci(ex['vel_err'], digits=3)} m/s")
+    if "base_height" in ex:
+      parts.append(f"{height} {_ci(ex['base_height'], digits=3)} m")
+    if direction:
+      parts.append(f"direction of travel {_heading(ex[beh.per_skill])}")
+    parts.append(f"fall rate {_ci(ex['fall_rate'], 100, 0)} %")
     L += ["", "### Online (Monte Carlo in MJX; 95% CIs in brackets)", "",
-          f"SMODICE expert π_E: return {_ci(ex['return'])}, |vx − command| {_ci(ex['vel_err'], digits=3)} m/s, base "
-          f"height {_ci(ex['base_height'], digits=3)} m, fall rate {_ci(ex['fall_rate'], 100, 0)} % "
-          f"({ex['return']['n']} episodes)."]
+          f"SMODICE expert π_E: {', '.join(parts)} ({ex['return']['n']} episodes)."]
     if on["data_expert_return"]:
       d = on["data_expert_return"]
       L.append(f"\nData expert (episodes of D_O with infos/is_expert): return {_ci(d)} ({d['n']} episodes).")
-    L += ["", "| entry | skill | return | % SMODICE expert | % data expert | \\|vx − cmd\\| (m/s) | base height (m) | "
-          "fall rate (%) |", "|---|---|---|---|---|---|---|---|"]
+    if scored:
+      ref = on.get("reference_returns")
+      L.append(f"\nNormalised score (D4RL): 100 · (R − R_random) / (R_expert − R_random) with the data's reference "
+               f"returns R_random = {ref['random']:.1f}, R_expert = {ref['expert']:.1f} "
+               f"({ref.get('source', 'data')})." if ref else
+               "\nNo normalised score: the data records no reference returns (collect.json or the dataset attr "
+               "`reference_returns`).")
+    if on.get("behaviour"):
+      L.append(f"\nBehaviour statistic of this env: {on['behaviour']['statistic']}.")
+    if on.get("psi_features"):
+      pf = on["psi_features"]
+      L.append(f"\nψ_z features φ: {pf['from'] or 'none (no ψ)'}" + (f" = {', '.join(pf['names'])}" if pf["names"]
+                                                                  else "") + ".")
+    cols = [("return", lambda r: _ci(r["return"]))]
+    if scored:
+      cols.append(("normalised score", lambda r: _ci(r["normalized_score"], digits=1)))
+    cols += [("% SMODICE expert", lambda r: _ci(r["return_pct_expert"], digits=0)),
+             ("% data expert", lambda r: _ci(r["return_pct_data_expert"], digits=0))]
+    if "vel_err" in ex:
+      cols.append(("\\|vx − cmd\\| (m/s)", lambda r: _ci(r["vel_err"], digits=3)))
+    if "base_height" in ex:
+      cols.append((f"{height} (m)", lambda r: _ci(r["base_height"], digits=3)))
+    cols.append(("fall rate (%)", lambda r: _ci(r["fall_rate"], 100, 0)))
+    if direction:
+      cols.append(("direction of travel (deg; speed m/s)", lambda r: _heading(r[beh.per_skill])))
+    L += ["", "| entry | skill | " + " | ".join(c for c, _ in cols) + " |", "|---|---|" + "---|" * len(cols)]
     for e, lab in enumerate(labels):
       for z, r in enumerate(on["skills"][e]):
-        L.append(f"| {lab} | {z} | {_ci(r['return'])} | {_ci(r['return_pct_expert'], digits=0)} | "
-                 f"{_ci(r['return_pct_data_expert'], digits=0)} | {_ci(r['vel_err'], digits=3)} | "
-                 f"{_ci(r['base_height'], digits=3)} | {_ci(r['fall_rate'], 100, 0)} |")
-    L += ["", "| entry | mean pairwise ‖ψ_zi − ψ_zj‖₂ | std over skills of mean base height (m) | "
-          "mean over skills of return % expert |", "|---|---|---|---|"]
+        L.append(f"| {lab} | {z} | " + " | ".join(f(r) for _, f in cols) + " |")
+    cols = []
+    if on.get("sr_distance") is not None:
+      cols.append(("mean pairwise ‖ψ_zi − ψ_zj‖₂", lambda e: _ci(on["sr_distance"][e], digits=3)))
+    if on.get("base_height_std") is not None:
+      cols.append((f"std over skills of mean {height} (m)", lambda e: _ci(on["base_height_std"][e], digits=4)))
+    cols.append(("mean over skills of return % expert", lambda e: f"{on['return_pct_expert_mean'][e]:.0f}"))
+    if scored:
+      cols.append(("mean over skills of normalised score",
+                   lambda e: "–" if on["normalized_score_mean"] is None else f"{on['normalized_score_mean'][e]:.1f}"))
+    if direction:
+      cols.append(("mean pairwise angle between skills' directions of travel (deg)",
+                   lambda e: _ci(on[beh.across][e], digits=0)))
+    L += ["", "| entry | " + " | ".join(c for c, _ in cols) + " |", "|---|" + "---|" * len(cols)]
     for e, lab in enumerate(labels):
-      L.append(f"| {lab} | {_ci(on['sr_distance'][e], digits=3)} | {_ci(on['base_height_std'][e], digits=4)} | "
-               f"{on['return_pct_expert_mean'][e]:.0f} |")
+      L.append(f"| {lab} | " + " | ".join(f(e) for _, f in cols) + " |")
     if agg["l1_pairwise"]["n"] > 1 and "sr_distance" in agg:
+      keys = [k for k in SEED_KEYS if k in agg] + [k for k in SEED_COLUMNS if k not in SEED_KEYS and k in agg]
       L += ["", f"Across {agg['l1_pairwise']['n']} seeds (mean ± std):", "",
-            "| entry | ℓ1 of η | SR distance | return % expert | base-height std (m) |", "|---|---|---|---|---|"]
+            "| entry | " + " | ".join(SEED_COLUMNS[k] for k in keys) + " |", "|---|" + "---|" * len(keys)]
       for e, lab in enumerate(labels):
-        c = [f"{agg[k]['mean'][e]:.3g} ± {agg[k]['std'][e]:.2g}" for k in SEED_KEYS]
+        c = [f"{agg[k]['mean'][e]:.3g} ± {agg[k]['std'][e]:.2g}" for k in keys]
         L.append(f"| {lab} | " + " | ".join(c) + " |")
     L += _fig(figs, "fig3a", "Fig. 3a — mean pairwise distance of successor representations ψ_z vs ε")
     L += _fig(figs, "fig3b", "Fig. 3b — return as % of the SMODICE expert, and std over skills of mean base height")
@@ -324,7 +390,8 @@ def write_report(path: Path, main: RunResult, agg: dict, figs: dict[str, str], v
     L += ["", f"## Fixed σ(μ_z) companion run `{fs[0].summary['run']}` (Supplementary D)"]
     L += report_sections(fs[0].summary, fs[1], fs[2])
   if videos:
-    L += ["", "## Videos", "", "Episode 0 of each policy in the Monte Carlo rollout (50 fps); `*_all_skills` tiles the "
+    L += ["", "## Videos", "", f"Episode 0 of each policy in the Monte Carlo rollout ({main.video_fps:g} fps); "
+          "`*_all_skills` tiles the "
           "SMODICE expert and every skill side by side.", ""] + [f"- [{v}](videos/{v})" for v in videos]
   L += ["", "All numbers: [eval.json](eval.json)", ""]
   with atomic_path(path, suffix=".md") as tmp:

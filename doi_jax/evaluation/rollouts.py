@@ -10,24 +10,38 @@ from doi_jax import metrics
 from doi_jax.errors import UserError
 
 
-def make_rollout(env, act_fn: Callable, num_policies: int, episodes: int, num_steps: int, gamma: float):
+def psi_source(keys) -> str | None:
+  """The info entry that gives φ(s) for ψ: `phi` (the env's own features), else `projection`, else None (no ψ)."""
+  return next((k for k in ("phi", "projection") if k in keys), None)
+
+
+def make_rollout(env, act_fn: Callable, num_policies: int, episodes: int, num_steps: int, gamma: float,
+                 behaviour=None, trace_info: dict | None = None):
   """One jitted `key -> summaries` that runs `num_policies × episodes` episodes of `num_steps` in one `lax.scan`.
 
   `act_fn(obs [P·B, D], key) -> actions [P·B, A]` acts for every env at once, rows grouped by policy (policy p owns
   rows p·B … p·B + B − 1); `key` is a fresh PRNG key each step (for sampled actions). The env has no auto-reset: an
   episode that is done is frozen (its state stops changing), and every statistic is masked by `alive` from then on.
-  Returns per-episode arrays `[P, B, ...]`: return, length, vel_err, base_height, fell, success, psi `[P, B, F]`,
-  and qpos `[P, T, nq]` of episode 0 of each policy (for the videos).
+  Returns per-episode arrays `[P, B, ...]`: return, length, fell, and where the env's info has what they need:
+  psi `[P, B, F]` (φ = info["phi"], else info["projection"]), vel_err (|vx − command|: info "command" and
+  "projection"), base_height, success (info "obstacle_success"), behaviour `[P, B, k]` (the time mean of
+  `behaviour`'s per-step quantity, an `evaluation.behaviour.Behaviour`, when it is not the base height); and qpos
+  `[P, T, nq]` of episode 0 of each policy (for the videos). `trace_info` (a dict) gets `psi_source`, the info
+  entry φ was read from (or None), when the rollout is traced (its first call).
   """
   import jax
   import jax.numpy as jnp
 
   p_count, b_count = num_policies, episodes
+  beh = behaviour if behaviour is not None and behaviour.recorded else None
 
   def rollout(key):
     keys = jax.random.split(key, p_count * b_count)
     k_act = jax.random.fold_in(key, 1)
     state = jax.vmap(env.reset)(keys)
+    phi_key = psi_source(state.info)  # the info's keys are known while tracing
+    if trace_info is not None:
+      trace_info["psi_source"] = phi_key
 
     def step(state, k):
       action = act_fn(state.obs, k)
@@ -36,16 +50,23 @@ def make_rollout(env, act_fn: Callable, num_policies: int, episodes: int, num_st
       # Freeze finished episodes: the env keeps stepping a fallen robot (no auto-reset), which could go non-finite.
       nxt = jax.tree.map(lambda n, o: jnp.where(finished.reshape(finished.shape + (1,) * (n.ndim - 1)), o, n),
                          nxt, state)
-      rec = {
-          "phi": state.info["phi"],
-          "done": nxt.done,
-          "reward": nxt.reward,
-          "fell": nxt.done * (1.0 - nxt.info["truncation"]),
-          "vel_err": jnp.abs(nxt.info["projection"][:, 0] - nxt.info["command"][:, 0]),
-          "base_height": nxt.info["base_height"],
-          "success": nxt.info["obstacle_success"],
-          "qpos": state.info["qpos"].reshape(p_count, b_count, -1)[:, 0],
-      }
+      rec = {}
+      if phi_key is not None:
+        rec["phi"] = state.info[phi_key]
+      rec["done"] = nxt.done
+      rec["reward"] = nxt.reward
+      rec["fell"] = nxt.done * (1.0 - nxt.info["truncation"])
+      if "command" in nxt.info and "projection" in nxt.info:
+        rec["vel_err"] = jnp.abs(nxt.info["projection"][:, 0] - nxt.info["command"][:, 0])
+      if "base_height" in nxt.info:
+        rec["base_height"] = nxt.info["base_height"]
+      if "obstacle_success" in nxt.info:
+        rec["success"] = nxt.info["obstacle_success"]
+      if beh is not None:
+        q = nxt.info[beh.info_key]
+        q = q.reshape(q.shape[0], -1) if beh.index is None else q[:, jnp.asarray(beh.index)]
+        rec["behaviour"] = q.astype(jnp.float32)
+      rec["qpos"] = state.info["qpos"].reshape(p_count, b_count, -1)[:, 0]
       return nxt, rec
 
     _, tr = jax.lax.scan(step, state, jax.random.split(k_act, num_steps))
@@ -53,12 +74,18 @@ def make_rollout(env, act_fn: Callable, num_policies: int, episodes: int, num_st
     out = {
         "return": jnp.sum(alive * tr["reward"], axis=0),
         "length": jnp.sum(alive, axis=0),
-        "vel_err": metrics.masked_time_mean(tr["vel_err"], alive),
-        "base_height": metrics.masked_time_mean(tr["base_height"], alive),
-        "fell": (jnp.sum(alive * tr["fell"], axis=0) > 0).astype(jnp.float32),
-        "success": jnp.max(alive * tr["success"], axis=0),
-        "psi": metrics.successor_representation(tr["phi"], tr["done"], gamma),
     }
+    if "vel_err" in tr:
+      out["vel_err"] = metrics.masked_time_mean(tr["vel_err"], alive)
+    if "base_height" in tr:
+      out["base_height"] = metrics.masked_time_mean(tr["base_height"], alive)
+    out["fell"] = (jnp.sum(alive * tr["fell"], axis=0) > 0).astype(jnp.float32)
+    if "success" in tr:
+      out["success"] = jnp.max(alive * tr["success"], axis=0)
+    if "phi" in tr:
+      out["psi"] = metrics.successor_representation(tr["phi"], tr["done"], gamma)
+    if "behaviour" in tr:
+      out["behaviour"] = metrics.masked_time_mean(tr["behaviour"], alive[..., None])
     out = {k: v.reshape((p_count, b_count) + v.shape[1:]) for k, v in out.items()}
     out["qpos"] = jnp.swapaxes(tr["qpos"], 0, 1)
     return out

@@ -1,5 +1,7 @@
 """`evaluate_run`: everything `doi eval` measures on one training run — the offline η metrics and, when its data
-names a simulator, the MJX Monte Carlo and the obstacle test — as a `RunResult`."""
+names a simulator (any env of the registry, `envs.names()`), the MJX Monte Carlo and, for Solo12, the obstacle
+test — as a `RunResult`. What the Monte Carlo reports per env beyond the return (behaviour statistic, φ of ψ) is in
+`evaluation.behaviour`; the normalised score needs the data's reference returns (`inputs.reference_returns`)."""
 
 from __future__ import annotations
 
@@ -11,8 +13,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from doi_jax.errors import UserError
-from doi_jax.evaluation.inputs import (DEFAULT_ENV, SIMULATED_ENVS, check_run_dir, env_settings, load_ratios, log,
-                                       read_config, read_training_log, sweep_of, train_command)
+from doi_jax.evaluation import behaviour as B
+from doi_jax.evaluation.inputs import (LOCOMOTION_ENV, OBSTACLE_ENV, check_run_dir, env_settings, load_ratios, log,
+                                       read_config, read_training_log, reference_returns, simulated_envs, sweep_of,
+                                       train_command)
 from doi_jax.evaluation.rollouts import make_env, make_rollout, policy_table
 from doi_jax.evaluation.summaries import data_expert_return, offline_metrics, summarise_obstacle, summarise_online
 
@@ -30,6 +34,7 @@ class RunResult:
   qpos: np.ndarray | None = None            # [P, T, nq] of the locomotion rollout
   obstacle_qpos: dict[float, np.ndarray] = dataclasses.field(default_factory=dict)
   obstacle_scene: dict[float, dict] = dataclasses.field(default_factory=dict)  # box geometry, for rendering
+  video_fps: float = 50.0                   # 1 / the env's control step (Solo12: 50 Hz)
 
 
 def evaluate_run(run: Path, cfg: EvalConfig, data_dir: Path | None) -> RunResult:
@@ -66,10 +71,11 @@ def evaluate_run(run: Path, cfg: EvalConfig, data_dir: Path | None) -> RunResult
   env_name = (config.get("dataset") or {}).get("env") or (offline.env_name if offline is not None else None)
   summary["env"] = env_name
   result = RunResult(path=run, summary=summary, ratios=ratios, log=training_log)
-  if env_name not in SIMULATED_ENVS:
+  known = simulated_envs()
+  if env_name not in known:
     # The policies are only needed to act in a simulator: an offline-only evaluation does not load them.
     summary["notes"].append(
-        f"dataset env {env_name!r} has no simulator in this project (known: {', '.join(SIMULATED_ENVS)}): offline "
+        f"dataset env {env_name!r} has no simulator in this project (known: {', '.join(known)}): offline "
         "metrics and figures only, no Monte Carlo, obstacle test or videos")
     return result
 
@@ -80,8 +86,9 @@ def evaluate_run(run: Path, cfg: EvalConfig, data_dir: Path | None) -> RunResult
                     f"ratios.npz has {e_count} × {z_count}")
 
   import jax
-  settings = env_settings(offline, data_dir)
-  env = make_env(DEFAULT_ENV if env_name == "solo12_obstacle" else env_name, settings, cfg.episode_length)
+  sim_name = LOCOMOTION_ENV.get(env_name, env_name)
+  settings = env_settings(offline, data_dir, sim_name)
+  env = make_env(sim_name, settings, cfg.episode_length)
   if env.observation_size != trained.obs_dim or env.action_size != trained.act_dim:
     raise UserError(f"{run}: policies take {trained.obs_dim} observations / give {trained.act_dim} actions but env "
                     f"{env_name} has {env.observation_size} / {env.action_size}")
@@ -89,25 +96,41 @@ def evaluate_run(run: Path, cfg: EvalConfig, data_dir: Path | None) -> RunResult
   summary["env_settings"] = dict(settings)
   summary["episode_length"] = num_steps
   summary["gamma"] = cfg.gamma
+  if getattr(env, "dt", None) is not None:
+    result.video_fps = 1.0 / float(env.dt)
+  beh = B.of(env_name)
+  reference = reference_returns(offline, data_dir)
 
   t0 = time.time()
   act, p_count = policy_table(trained, cfg.episodes)
-  roll = make_rollout(env, act, p_count, cfg.episodes, num_steps, cfg.gamma)
+  traced: dict = {}
+  roll = make_rollout(env, act, p_count, cfg.episodes, num_steps, cfg.gamma, behaviour=beh, trace_info=traced)
   res = jax.device_get(roll(jax.random.PRNGKey(cfg.seed)))
   log(f"{run}: {p_count} policies × {cfg.episodes} episodes × {num_steps} steps in {time.time() - t0:.1f} s "
        f"(compile included)")
-  summary["online"] = summarise_online(res, e_count, z_count, data_expert_return(offline), cfg.bootstrap, cfg.seed)
+  summary["online"] = summarise_online(res, e_count, z_count, data_expert_return(offline), cfg.bootstrap, cfg.seed,
+                                       reference=reference, behaviour=beh)
+  if beh is not None and beh.describe:
+    src = traced.get("psi_source")
+    summary["online"]["psi_features"] = {"from": None if src is None else f"info[{src!r}]",
+                                         "names": B.phi_names(sim_name) if src == "phi" else None}
+    if reference is None:
+      summary["notes"].append("the data records no reference returns (DATA/collect.json or the dataset attr "
+                              "`reference_returns`, {random, expert}): no normalised score")
   result.qpos = np.asarray(res["qpos"])
 
-  if cfg.obstacle and cfg.obstacle_heights:
+  obstacle_env = OBSTACLE_ENV.get(env_name)
+  if cfg.obstacle and cfg.obstacle_heights and obstacle_env is None:
+    summary["notes"].append(f"env {env_name!r} has no obstacle variant: no obstacle test")
+  if cfg.obstacle and cfg.obstacle_heights and obstacle_env is not None:
     obs_eps = cfg.obstacle_episodes or cfg.episodes
     summary["obstacle"] = {"heights": [float(h) for h in cfg.obstacle_heights], "threshold": cfg.robust_threshold,
                            "results": {}}
     for h in cfg.obstacle_heights:
       t0 = time.time()
-      env_o = make_env("solo12_obstacle", settings, cfg.episode_length, obstacle_height=h)
+      env_o = make_env(obstacle_env, settings, cfg.episode_length, obstacle_height=h)
       act_o, _ = policy_table(trained, obs_eps)
-      roll_o = make_rollout(env_o, act_o, p_count, obs_eps, num_steps, cfg.gamma)
+      roll_o = make_rollout(env_o, act_o, p_count, obs_eps, num_steps, cfg.gamma, behaviour=beh)
       res_o = jax.device_get(roll_o(jax.random.PRNGKey(cfg.seed + 1)))
       summary["obstacle"]["results"][f"{h:g}"] = summarise_obstacle(res_o, e_count, z_count, cfg.robust_threshold)
       result.obstacle_qpos[float(h)] = np.asarray(res_o["qpos"])

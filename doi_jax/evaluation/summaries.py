@@ -66,18 +66,45 @@ def data_expert_return(offline) -> dict | None:
   return metrics.mean_ci95(rets[is_exp])
 
 
+def normalized_score(x: dict, reference: dict | None) -> dict | None:
+  """D4RL's normalised score 100·(R − R_random)/(R_expert − R_random) of a return summary {mean, ci95, n}."""
+  if not reference:
+    return None
+  lo, span = reference["random"], reference["expert"] - reference["random"]
+  f = lambda v: 100.0 * (v - lo) / span
+  return {"mean": f(x["mean"]), "ci95": sorted(f(c) for c in x["ci95"]), "n": x["n"]}
+
+
 def summarise_online(res: dict, e_count: int, z_count: int, data_expert: dict | None, bootstrap: int,
-                     seed: int) -> dict:
-  """Per-skill statistics with 95% CIs from the rollout's per-episode arrays (host side)."""
+                     seed: int, reference: dict | None = None, behaviour=None) -> dict:
+  """Per-skill statistics with 95% CIs from the rollout's per-episode arrays (host side).
+
+  Statistics the rollout could not measure in this env (no φ: no ψ; no command: no velocity error; no base height)
+  are left out. `reference` ({random, expert}, `inputs.reference_returns`): each return also as D4RL's normalised
+  score. `behaviour` (`evaluation.behaviour.Behaviour`): the env's behaviour statistic, per skill and across skills;
+  one with `describe` (every env but Solo12) also writes the descriptors `behaviour`, `reference_returns` (None
+  without) and the normalised scores (None without reference returns).
+  """
+  from doi_jax.evaluation import behaviour as B
   res = {k: np.asarray(v) for k, v in res.items()}
   ex = e_count * z_count
+  extended = behaviour is not None and behaviour.describe
+  scored = reference is not None or extended
+  beh_q = None
+  if behaviour is not None:
+    beh_q = res.get("behaviour") if behaviour.recorded else res.get(behaviour.info_key)
 
   def stats_of(p: int) -> dict:
-    return {"return": metrics.mean_ci95(res["return"][p]),
-            "episode_length": metrics.mean_ci95(res["length"][p]),
-            "vel_err": metrics.mean_ci95(res["vel_err"][p]),
-            "base_height": metrics.mean_ci95(res["base_height"][p]),
-            "fall_rate": metrics.rate_ci95(res["fell"][p])}
+    out = {"return": metrics.mean_ci95(res["return"][p]), "episode_length": metrics.mean_ci95(res["length"][p])}
+    for k in ("vel_err", "base_height"):
+      if k in res:
+        out[k] = metrics.mean_ci95(res[k][p])
+    out["fall_rate"] = metrics.rate_ci95(res["fell"][p])
+    if scored:
+      out["normalized_score"] = normalized_score(out["return"], reference)
+    if beh_q is not None and behaviour.per_skill not in out:
+      out[behaviour.per_skill] = B.per_skill(behaviour, beh_q[p])
+    return out
 
   expert = stats_of(ex)
   exp_ret = expert["return"]["mean"]
@@ -88,7 +115,8 @@ def summarise_online(res: dict, e_count: int, z_count: int, data_expert: dict | 
       return None
     return {"mean": 100.0 * x["mean"] / ref, "ci95": sorted(100.0 * c / ref for c in x["ci95"]), "n": x["n"]}
 
-  skills, sr_dist, h_std, ret_pct_mean = [], [], [], []
+  has_psi, has_height = "psi" in res, "base_height" in res
+  skills, sr_dist, h_std, ret_pct_mean, score_mean, beh_across = [], [], [], [], [], []
   for e in range(e_count):
     row = []
     for z in range(z_count):
@@ -96,17 +124,32 @@ def summarise_online(res: dict, e_count: int, z_count: int, data_expert: dict | 
       s = stats_of(p)
       s["return_pct_expert"] = pct(s["return"], exp_ret)
       s["return_pct_data_expert"] = pct(s["return"], data_ret)
-      s["psi"] = res["psi"][p].mean(axis=0).tolist()
+      s["psi"] = res["psi"][p].mean(axis=0).tolist() if has_psi else None
       row.append(s)
     skills.append(row)
     ids = slice(e * z_count, (e + 1) * z_count)
-    sr_dist.append(metrics.bootstrap_ci95(metrics.mean_pairwise_l2, res["psi"][ids], bootstrap, seed))
-    h_std.append(metrics.bootstrap_ci95(lambda m: float(np.std(m)), res["base_height"][ids], bootstrap, seed))
+    if has_psi:
+      sr_dist.append(metrics.bootstrap_ci95(metrics.mean_pairwise_l2, res["psi"][ids], bootstrap, seed))
+    if has_height:
+      h_std.append(metrics.bootstrap_ci95(lambda m: float(np.std(m)), res["base_height"][ids], bootstrap, seed))
     ret_pct_mean.append(float(np.mean([r["return_pct_expert"]["mean"] if r["return_pct_expert"] else np.nan
                                        for r in row])))
-  expert["psi"] = res["psi"][ex].mean(axis=0).tolist()
-  return {"episodes": int(res["return"].shape[1]), "expert": expert, "data_expert_return": data_expert,
-          "skills": skills, "sr_distance": sr_dist, "base_height_std": h_std, "return_pct_expert_mean": ret_pct_mean}
+    if reference:
+      score_mean.append(float(np.mean([r["normalized_score"]["mean"] for r in row])))
+    if beh_q is not None and behaviour.across != "base_height_std":
+      beh_across.append(B.across_skills(behaviour, beh_q[ids], bootstrap, seed))
+  expert["psi"] = res["psi"][ex].mean(axis=0).tolist() if has_psi else None
+  out = {"episodes": int(res["return"].shape[1]), "expert": expert, "data_expert_return": data_expert,
+         "skills": skills, "sr_distance": sr_dist if has_psi else None,
+         "base_height_std": h_std if has_height else None, "return_pct_expert_mean": ret_pct_mean}
+  if scored:
+    out["reference_returns"] = reference
+    out["normalized_score_mean"] = score_mean if reference else None
+  if beh_across:
+    out[behaviour.across] = beh_across
+  if extended:
+    out["behaviour"] = behaviour.descriptor()
+  return out
 
 
 def summarise_obstacle(res: dict, e_count: int, z_count: int, threshold: float) -> dict:
@@ -122,14 +165,20 @@ SEED_KEYS = ("l1_pairwise", "sr_distance", "return_pct_expert_mean", "base_heigh
 
 
 def per_entry_curves(r: RunResult) -> dict[str, np.ndarray]:
-  """The four per-sweep-entry curves of one run (Figs. 2b, 3a, 3b) as arrays [E] (absent ones omitted)."""
+  """The per-sweep-entry curves of one run as arrays [E] (absent ones omitted): SEED_KEYS (Figs. 2b, 3a, 3b), and
+  where the env has them the mean normalised score and its behaviour statistic (`evaluation.behaviour`)."""
+  from doi_jax.evaluation import behaviour as B
   s = r.summary
   out = {"l1_pairwise": np.asarray(s["offline"]["l1_pairwise"])}
-  if s["online"]:
-    on = s["online"]
-    out["sr_distance"] = np.asarray([x["value"] for x in on["sr_distance"]])
-    out["return_pct_expert_mean"] = np.asarray(on["return_pct_expert_mean"])
-    out["base_height_std"] = np.asarray([x["value"] for x in on["base_height_std"]])
+  on = s["online"]
+  if on:
+    beh = B.of(s.get("env"))
+    for k in ("sr_distance", "base_height_std") + ((beh.across,) if beh else ()):
+      if on.get(k) is not None and k not in out:
+        out[k] = np.asarray([x["value"] for x in on[k]])
+    for k in ("return_pct_expert_mean", "normalized_score_mean"):
+      if on.get(k) is not None:
+        out[k] = np.asarray(on[k])
   return out
 
 
@@ -146,7 +195,8 @@ def aggregate(results: list[RunResult]) -> dict:
                       f"{results[0].summary['num_skills']}")
   curves = [per_entry_curves(r) for r in results]
   out: dict[str, Any] = {"runs": [str(r.path) for r in results], "axis": v0["axis"], "values": v0["values"]}
-  for k in SEED_KEYS:
+  extra = sorted(set().union(*curves) - set(SEED_KEYS))
+  for k in SEED_KEYS + tuple(extra):
     if all(k in c for c in curves):
       out[k] = metrics.aggregate_seeds([c[k] for c in curves])
   return out

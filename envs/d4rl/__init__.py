@@ -3,7 +3,7 @@
 Each is brax's env of the same name (brax's MJCF model, backend 'mjx') under a thin layer (`common.D4RLEnv`) and
 an `EpisodeLimit` of 1000 steps; `envs.make("walker2d", **overrides)` builds one. Importing this package is cheap
 (layouts only); the env modules (`envs.d4rl.walker2d`, `.halfcheetah`, `.ant`: class, config, `make`,
-`render_frames`, `OBS_NAMES`, `PROJECTION`) load brax, MJX and JAX.
+`render_frames`, `OBS_NAMES`, `PROJECTION`, `PHI`) load brax, MJX and JAX.
 """
 
 from __future__ import annotations

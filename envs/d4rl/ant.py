@@ -46,6 +46,7 @@ OBS_SLICES = L.ANT_OBS_SLICES
 OBS_SIZE = len(OBS_NAMES)
 ACTION_SIZE = 8
 PROJECTION = L.ANT_PROJECTION
+PHI = L.ANT_PHI
 
 
 @dataclasses.dataclass(frozen=True)

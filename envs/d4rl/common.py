@@ -3,8 +3,9 @@
 Conventions (the same as envs.solo12, so trainers, `wrap_for_training` and collection treat every env alike):
 `state.done` is 1 on termination or time-out, `state.info["truncation"]` is 1 on time-out only, `info["steps"]`
 (int32) counts control steps; the env never resets itself (an auto-reset wrapper does). Every state's info also has
-`qpos`, `qvel` (the MJX state), `base_height` (the torso's world z, m) and `projection` (the observation entries of
-`PROJECTION`).
+`qpos`, `qvel` (the MJX state), `base_height` (the torso's world z, m), `projection` (the observation entries of
+`PROJECTION`) and `phi` (the entries of `layouts` PHI: the features of the successor representation `doi eval`
+compares skills by; the observation's qvel, see envs/d4rl/layouts.py for why).
 """
 
 from __future__ import annotations
@@ -139,7 +140,7 @@ class D4RLEnv:
     metrics = {k: jnp.where(finite, f32(v), 0.0) for k, v in state.metrics.items()}
     info = dict(state.info)
     info.update(qpos=d.qpos, qvel=d.qvel, base_height=f32(d.x.pos[0, 2]),
-                projection=obs[jnp.asarray(self.layout["projection"])])
+                projection=obs[jnp.asarray(self.layout["projection"])], phi=obs[jnp.asarray(self.layout["phi"])])
     return state.replace(obs=obs, reward=jnp.where(finite, f32(state.reward), 0.0),
                          done=jnp.where(finite, f32(state.done), 1.0), metrics=metrics, info=info)
 

@@ -18,6 +18,17 @@ on the full state would separate skills by such detail.
   for the other envs: a turning ant shows up as a changing direction of its x/y velocity.
 
 Velocities are the first entry, as in Solo12's projection.
+
+PHI: the features φ(s) of the successor representation ψ_z = E[Σ_t γ^t φ(s_t)] that `doi eval` compares skills by
+(`info["phi"]` of every state). For all three envs, the observation's generalised velocity qvel: the torso's linear
+and angular velocity and every joint's velocity (walker2d: clipped to ±10 as in its observation). It says HOW the
+agent moves, the gait and not only where the torso goes: which limbs swing how fast and in which phase, whether the
+torso bobs, pitches or turns, beyond the projection's few torso quantities that the discriminator was trained on.
+It is the analogue of Solo12's φ (base vertical velocity, roll / pitch rates, feet vertical velocities), and, as
+there, velocities only: positions (torso height, joint angles) would add an offset that every skill shares to every
+ψ and tie its scale to the episode length; the torso height is reported on its own (`doi eval`'s behaviour
+statistic). walker2d / halfcheetah: rootx (forward), rootz (vertical), rooty (pitch rate) and 6 joint velocities
+(9); ant: torso vx vy vz (world frame), wx wy wz, 8 joint velocities (14).
 """
 
 from __future__ import annotations
@@ -33,6 +44,7 @@ WALKER2D_JOINTS = ("rootx", "rootz", "rooty", "thigh_joint", "leg_joint", "foot_
 WALKER2D_OBS_NAMES = tuple(f"{j}_pos" for j in WALKER2D_JOINTS[1:]) + tuple(f"{j}_vel" for j in WALKER2D_JOINTS)
 WALKER2D_OBS_SLICES = {"qpos": slice(0, 8), "qvel": slice(8, 17)}
 WALKER2D_PROJECTION = (8, 0, 1)  # rootx_vel, rootz_pos (torso height, m), rooty_pos (torso pitch, rad)
+WALKER2D_PHI = tuple(range(8, 17))  # the (clipped) qvel entries
 WALKER2D_VEL_CLIP = 10.0
 WALKER2D_OBS_LOW = (-math.inf,) * 8 + (-WALKER2D_VEL_CLIP,) * 9
 WALKER2D_OBS_HIGH = (math.inf,) * 8 + (WALKER2D_VEL_CLIP,) * 9
@@ -43,6 +55,7 @@ HALFCHEETAH_OBS_NAMES = (tuple(f"{j}_pos" for j in HALFCHEETAH_JOINTS[1:])
                          + tuple(f"{j}_vel" for j in HALFCHEETAH_JOINTS))
 HALFCHEETAH_OBS_SLICES = {"qpos": slice(0, 8), "qvel": slice(8, 17)}
 HALFCHEETAH_PROJECTION = (8, 0, 1)  # rootx_vel, rootz_pos (height offset from the start, m), rooty_pos (pitch, rad)
+HALFCHEETAH_PHI = tuple(range(8, 17))  # qvel
 HALFCHEETAH_OBS_LOW = (-math.inf,) * 17
 HALFCHEETAH_OBS_HIGH = (math.inf,) * 17
 
@@ -58,19 +71,21 @@ ANT_OBS_NAMES = (
     + tuple(f"cfrc_ext_{b}_{c}" for b in ANT_BODIES for c in ("tx", "ty", "tz", "fx", "fy", "fz")))
 ANT_OBS_SLICES = {"qpos": slice(0, 13), "qvel": slice(13, 27), "cfrc_ext": slice(27, 111)}
 ANT_PROJECTION = (13, 14, 0)  # torso_vx, torso_vy (world frame, m/s), torso_z (height, m)
+ANT_PHI = tuple(range(13, 27))  # qvel
 ANT_OBS_LOW = (-math.inf,) * 27 + (-1.0,) * 84
 ANT_OBS_HIGH = (math.inf,) * 27 + (1.0,) * 84
 
 LAYOUTS = {
     "walker2d": dict(obs_names=WALKER2D_OBS_NAMES, obs_slices=WALKER2D_OBS_SLICES, projection=WALKER2D_PROJECTION,
-                     obs_low=WALKER2D_OBS_LOW, obs_high=WALKER2D_OBS_HIGH, action_size=6),
+                     phi=WALKER2D_PHI, obs_low=WALKER2D_OBS_LOW, obs_high=WALKER2D_OBS_HIGH, action_size=6),
     "halfcheetah": dict(obs_names=HALFCHEETAH_OBS_NAMES, obs_slices=HALFCHEETAH_OBS_SLICES,
-                        projection=HALFCHEETAH_PROJECTION, obs_low=HALFCHEETAH_OBS_LOW,
+                        projection=HALFCHEETAH_PROJECTION, phi=HALFCHEETAH_PHI, obs_low=HALFCHEETAH_OBS_LOW,
                         obs_high=HALFCHEETAH_OBS_HIGH, action_size=6),
-    "ant": dict(obs_names=ANT_OBS_NAMES, obs_slices=ANT_OBS_SLICES, projection=ANT_PROJECTION, obs_low=ANT_OBS_LOW,
-                obs_high=ANT_OBS_HIGH, action_size=8),
+    "ant": dict(obs_names=ANT_OBS_NAMES, obs_slices=ANT_OBS_SLICES, projection=ANT_PROJECTION, phi=ANT_PHI,
+                obs_low=ANT_OBS_LOW, obs_high=ANT_OBS_HIGH, action_size=8),
 }
 for _name, _l in LAYOUTS.items():
   _l["obs_size"] = len(_l["obs_names"])
+  _l["phi_names"] = tuple(_l["obs_names"][i] for i in _l["phi"])
   assert len(_l["obs_low"]) == len(_l["obs_high"]) == _l["obs_size"], _name
 del _name, _l
