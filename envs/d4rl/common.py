@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import os
 import warnings
 from typing import Any
 
@@ -215,23 +214,6 @@ def check_common(cfg) -> None:
 def render_frames(mj_model: mujoco.MjModel, qpos: np.ndarray, height: int = 240, width: int = 320,
                   camera: str | int | None = None) -> np.ndarray:
   """uint8[T, H, W, 3] frames of the poses qpos [T, nq] with mujoco.Renderer on the CPU model (camera None = the
-  model's torso-tracking camera "track"). Needs an OpenGL backend (see envs/solo12/render.py)."""
-  qpos = np.asarray(qpos, np.float64)
-  if qpos.ndim != 2 or qpos.shape[1] != mj_model.nq:
-    raise ValueError(f"render_frames: qpos must be [T, {mj_model.nq}], got shape {qpos.shape}")
-  data = mujoco.MjData(mj_model)
-  camera = "track" if camera is None else camera
-  frames = np.empty((qpos.shape[0], height, width, 3), np.uint8)
-  try:
-    renderer = mujoco.Renderer(mj_model, height=height, width=width)
-  except Exception as e:  # no GLContext (MUJOCO_GL=disabled, or glfw without a display) or a context that fails
-    from doi_jax.video import GL_HINT
-    raise RuntimeError(f"{GL_HINT} (MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}; mujoco.Renderer: "
-                       f"{type(e).__name__}: {e})") from e
-  with renderer:
-    for t, q in enumerate(qpos):
-      data.qpos[:] = q
-      mujoco.mj_forward(mj_model, data)
-      renderer.update_scene(data, camera=camera)
-      frames[t] = renderer.render()
-  return frames
+  model's torso-tracking camera "track"). Needs an OpenGL backend (see envs/rendering.py)."""
+  from envs.rendering import model_frames
+  return model_frames(mj_model, qpos, height, width, "track" if camera is None else camera)
