@@ -270,10 +270,11 @@ def write_file(path: Path, which: int, specs: np.ndarray, chunk_fn, actors, norm
 
 # --- the output folder ----------------------------------------------------------------------------
 
-def prepare_out(out: Path, cfg, force: bool) -> None:
-  """Checks the output folder; refuses anything that is not empty or this collection's own.
+def prepare_out(out: Path, cfg, force: bool, ignore: tuple[str, ...] = runs.IGNORED_ON_RESUME) -> None:
+  """Checks the output folder; refuses anything that is not empty or this collection's own (Solo12 and D4RL).
 
-  Writes DIR/collect.json: the config's fields and `provenance` (which a later resume ignores)."""
+  Writes DIR/collect.json: the config's fields and `provenance`. `ignore`: collect.json keys a resume does not
+  compare (provenance; the D4RL collection adds its results)."""
   resolved = configs.to_dict(cfg)
   if out.exists() and not out.is_dir():
     raise UserError(f"--out {str(out)!r} exists and is not a folder")
@@ -296,7 +297,7 @@ def prepare_out(out: Path, cfg, force: bool) -> None:
       raise UserError(f"{meta} is unreadable ({e}): a half-written previous run; pass --force to start over")
     if not isinstance(previous, dict):
       raise UserError(f"{meta} is not a JSON object: a foreign previous run; pass --force to start over")
-    diff = runs.config_diff(resolved, runs.comparable(previous), where="DIR")
+    diff = runs.config_diff(resolved, runs.comparable(previous, ignore), where="DIR")
     if diff:
       raise UserError(f"{str(out)!r} holds a collection made with a different config (fields differ: "
                       f"{'; '.join(diff[:8])}); pass --force to overwrite it, or choose another --out")

@@ -63,7 +63,6 @@ DESCRIPTION = ("D4RL-like datasets for walker2d, halfcheetah, ant: train an expe
 ENVS = ("walker2d", "halfcheetah", "ant")
 RECIPES = ("random", "medium", "expert", "mixture")
 DATA_FILES = ("offline.hdf5", "expert.hdf5")
-OWN_OUTPUTS = ("collect.json", "training", *DATA_FILES)
 RESULT_KEYS = ("results",)  # added to collect.json at the end; a resume ignores them
 STREAM_OFFLINE, STREAM_EXPERT, STREAM_EVAL = 0, 1, 2
 EXIT_OUT_OF_TIME = 3
@@ -190,45 +189,10 @@ def pick_medium(returns: list[float], expert_return: float, fraction: float) -> 
 # --- the output folder ------------------------------------------------------------------------------------------
 
 def prepare_out(out: Path, cfg: D4RLCollectConfig, force: bool) -> None:
-  """Checks DIR (empty, or this collection's own: same config) and writes DIR/collect.json (config, provenance)."""
-  from doi_jax.fileio import write_json
-  resolved = configs.to_dict(cfg)
-  if out.exists() and not out.is_dir():
-    raise UserError(f"--out {str(out)!r} exists and is not a folder")
-  if force and out.exists():
-    for name in OWN_OUTPUTS:  # only this command's own outputs go
-      p = out / name
-      if p.is_dir():
-        shutil.rmtree(p)
-      elif p.exists():
-        p.unlink()
-  elif out.exists() and any(out.iterdir()):
-    meta = out / "collect.json"
-    if not meta.exists():
-      raise UserError(f"--out {str(out)!r} is not empty and holds no collect.json (not a collection); choose an "
-                      "empty folder or pass --force to overwrite it")
-    try:
-      previous = json.loads(meta.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-      raise UserError(f"{meta} is unreadable ({e}): a half-written previous run; pass --force to start over")
-    if not isinstance(previous, dict):
-      raise UserError(f"{meta} is not a JSON object: a foreign previous run; pass --force to start over")
-    diff = runs.config_diff(resolved, runs.comparable(previous, runs.IGNORED_ON_RESUME + RESULT_KEYS), where="DIR")
-    if diff:
-      raise UserError(f"{str(out)!r} holds a collection made with a different config (fields differ: "
-                      f"{'; '.join(diff[:8])}); pass --force to overwrite it, or choose another --out")
-    if (out / DATA_FILES[0]).exists() and not (out / "training" / "done.json").exists():
-      raise UserError(f"{out}: offline.hdf5 exists but training/done.json does not: a half-written or foreign "
-                      "previous run; pass --force to start over")
-  try:
-    out.mkdir(parents=True, exist_ok=True)
-    (out / ".write_probe").write_text("")
-    (out / ".write_probe").unlink()
-  except OSError as e:
-    raise UserError(f"--out {str(out)!r} is not writable: {e}")
-  for stale in out.glob(".*.hdf5.*.tmp"):  # temp files of a killed writer
-    stale.unlink(missing_ok=True)
-  write_json(out / "collect.json", runs.with_provenance(resolved))
+  """Checks DIR (empty, or this collection's own: same config) and writes DIR/collect.json (config, provenance):
+  the Solo12 collection's check, with the results this one adds to collect.json ignored on resume."""
+  from doi_jax import collect as solo12_collect
+  solo12_collect.prepare_out(out, cfg, force, ignore=runs.IGNORED_ON_RESUME + RESULT_KEYS)
 
 
 def check_ppo_checkpoint(cfg: D4RLCollectConfig) -> Path | None:
