@@ -16,7 +16,7 @@ File attributes: `env`, `projection` (observation indices of Π(s); absent = ide
 
 `load_offline` / `load_expert` / `load_pair` also take real D4RL files and Minari dataset folders
 as they are: a file without `format_version` or a folder is converted in memory by
-doi_jax/external_data.py (which says what is derived and dropped) and then checked exactly as a
+doi_jax/external_data/ (which says what is derived and dropped) and then checked exactly as a
 native file, with messages that name the source file.
 
 A loader either returns fully validated arrays or raises `UserError` naming the file, the key
@@ -197,7 +197,7 @@ def load_offline(path: str | os.PathLike) -> OfflineData:
   """Loads and validates the offline dataset (D_O). Raises UserError on any violation.
 
   `path` may also be a D4RL HDF5 file or a Minari dataset folder (recognised by its keys and attributes, see
-  doi_jax/external_data.py): it is converted in memory and then checked exactly as this project's files are."""
+  doi_jax/external_data/): it is converted in memory and then checked exactly as this project's files are."""
   from doi_jax import external_data
   path = _resolve(path)
   fmt = external_data.detect(path)
@@ -246,7 +246,7 @@ def load_expert(path: str | os.PathLike, offline: OfflineData) -> ExpertData:
   """Loads and validates the expert dataset (D_E, states only) against the offline dataset.
 
   `path` may also be a D4RL HDF5 file (its `observations`) or a Minari dataset folder (the states its
-  episodes act from); see doi_jax/external_data.py."""
+  episodes act from); see doi_jax/external_data/."""
   from doi_jax import external_data
   path = _resolve(path)
   if external_data.detect(path) == "minari":

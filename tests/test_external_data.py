@@ -1,4 +1,4 @@
-"""D4RL HDF5 files and Minari dataset folders as DOI data (doi_jax/external_data.py): conversion row by row, bad
+"""D4RL HDF5 files and Minari dataset folders as DOI data (doi_jax/external_data/): conversion row by row, bad
 input refused naming file and key, `doi convert`, and a tiny `doi train` on each format.
 
 The files are built by hand in the layouts those projects write: D4RL's flat keys (float32 arrays, bool
