@@ -17,10 +17,11 @@ import numpy as np
 import optax
 import pytest
 from scipy.optimize import minimize
+from tabular import phase1_log_ratios
 
-from doi_jax.doi import classifier, dice, lagrange
+from doi_jax.doi import classifier, lagrange
 from doi_jax.doi.config import DEFAULT
-from doi_jax.doi.networks import Classifier, SkillValues
+from doi_jax.doi.networks import Classifier
 from doi_jax.nets import init_learner
 
 S, A, GAMMA = 5, 2, 0.9
@@ -76,22 +77,8 @@ def exact_occupancy(mdp, reward_sa: np.ndarray) -> np.ndarray:
 
 def phase1_tabular(mdp, rewards_sa: np.ndarray, seed: int = 0, steps: int = 4000) -> np.ndarray:
   """Phase 1 on the full dataset with tabular V_z (a linear layer on one-hot states). -> log η [Z, N]."""
-  z = rewards_sa.shape[0]
-  net = SkillValues(z, hidden=())
-  tx = optax.adam(optax.cosine_decay_schedule(0.1, steps, alpha=1e-3))
-  eye = mdp["eye"]
-  batch = dict(obs=jnp.asarray(eye[mdp["s"]]), next_obs=jnp.asarray(eye[mdp["s2"]]),
-               not_terminal=jnp.ones(len(mdp["s"])), init_obs=jnp.asarray(eye[mdp["s"][mdp["init"]]]),
-               reward=jnp.asarray(rewards_sa[:, mdp["s"], mdp["a"]], jnp.float32))
-  step = dice.make_step(net.apply, tx, GAMMA)
-
-  @jax.jit
-  def run(key):
-    learner = init_learner(net.init(key, batch["obs"][:1]), tx)
-    learner, _ = jax.lax.scan(lambda l, _: (step(l, batch, None)[0], None), learner, None, length=steps)
-    _, (e, _) = dice.dual_loss(learner.params, net.apply, batch, GAMMA)
-    return dice.log_ratios(e, 20.0)
-  return np.asarray(run(jax.random.PRNGKey(seed)), np.float64)
+  return phase1_log_ratios(mdp["eye"], mdp["s"], mdp["s2"], mdp["s"][mdp["init"]], rewards_sa[:, mdp["s"], mdp["a"]],
+                           gamma=GAMMA, clip=20.0, steps=steps, seed=seed)
 
 
 @pytest.fixture(scope="module")

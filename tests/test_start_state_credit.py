@@ -17,14 +17,11 @@ from __future__ import annotations
 import dataclasses
 
 import jax
-import jax.numpy as jnp
 import numpy as np
-import optax
 import pytest
 
-from doi_jax.doi import dice
 from doi_jax.doi.diagnostics import start_state_credit
-from doi_jax.doi.networks import SkillValues
+from tabular import phase1_log_ratios
 
 GAMMA, T, EPISODES, WALK_SHARE = 0.99, 250, 400, 0.13
 # Row kinds: (state, next state): stay (R, R), go (R, W), walk (W, W).
@@ -48,21 +45,7 @@ def phase1_go_share(gap: float, steps: int = 6000) -> tuple[float, np.ndarray]:
   s = np.concatenate([np.full(n, k[0]) for n, k in zip(c, KINDS)])
   s2 = np.concatenate([np.full(n, k[1]) for n, k in zip(c, KINDS)])
   reward = np.where(s == 0, -gap / 2, gap / 2).astype(np.float32)
-  net = SkillValues(1, hidden=())
-  tx = optax.adam(optax.cosine_decay_schedule(0.1, steps, alpha=1e-3))
-  batch = dict(obs=jnp.asarray(eye[s]), next_obs=jnp.asarray(eye[s2]), not_terminal=jnp.ones(len(s)),
-               init_obs=jnp.asarray(eye[[0]]), reward=jnp.asarray(reward)[None])
-  step = dice.make_step(net.apply, tx, GAMMA)
-
-  @jax.jit
-  def run(key):
-    from doi_jax.nets import init_learner
-    learner = init_learner(net.init(key, batch["obs"][:1]), tx)
-    learner, _ = jax.lax.scan(lambda l, _: (step(l, batch, None)[0], None), learner, None, length=steps)
-    _, (e, _) = dice.dual_loss(learner.params, net.apply, batch, GAMMA)
-    return dice.log_ratios(e, 30.0)[0]
-
-  eta = np.exp(np.asarray(run(jax.random.PRNGKey(0)), np.float64))
+  eta = np.exp(phase1_log_ratios(eye, s, s2, np.array([0]), reward[None], gamma=GAMMA, clip=30.0, steps=steps)[0])
   w = np.array([eta[:c[0]].mean(), eta[c[0]:c[0] + c[1]].mean(), eta[c[0] + c[1]:].mean()])
   at_rest = eta[:c[0] + c[1]]
   return float(at_rest[c[0]:].sum() / at_rest.sum()), w
