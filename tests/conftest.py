@@ -14,10 +14,29 @@ a reason that says what to install; everything else runs. `pytest -rs` lists the
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
-import pytest
 
-from doi_jax import video
+def _share_compilations() -> None:
+  """One persistent XLA compilation cache for the test session (both pytest-xdist workers and every `doi` command a
+  test starts): many tests compile the same MJX programs, and a second compile of one becomes a file read.
+
+  The cache lives in .pytest_cache/jax-compilation (set before JAX is imported, so every process inherits it);
+  entries are keyed by the program and the JAX/XLA versions, so a rerun or another checkout cannot get a stale one.
+  DOI_TEST_JAX_CACHE=0 switches it off; a JAX_COMPILATION_CACHE_DIR of your own is kept."""
+  if os.environ.get("DOI_TEST_JAX_CACHE", "1") == "0" or os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+    return
+  os.environ["JAX_COMPILATION_CACHE_DIR"] = str(Path(__file__).resolve().parents[1] / ".pytest_cache" /
+                                                "jax-compilation")
+  os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
+  os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
+
+
+_share_compilations()
+
+import pytest  # noqa: E402
+
+from doi_jax import video  # noqa: E402
 
 _REASON_VAR = "DOI_TEST_NO_GL_REASON"  # the controller's reason, handed to pytest-xdist workers through the env
 
