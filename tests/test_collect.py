@@ -194,7 +194,7 @@ def test_real_solo12_rows_load_as_a_dataset(tmp_path):
   cfg = dataclasses.replace(NAMED["smoke"], episode_length=6, collect_envs=2)
   env = trainer.make_env("solo12_locomotion", cfg.command, cfg.episode_length)
   tr = trainer.Trainer(env, cfg.domino)
-  pol = trainer.policy_tree(tr.init(jax.random.PRNGKey(0)))
+  pol = tr.init_policy(jax.random.PRNGKey(0))
   stack = lambda t: jax.tree.map(lambda x: np.stack([x] * len(cfg.domino.checkpoint_iters)), t)
   chunk_fn = collect.make_chunk_fn(env, tr.policy, cfg.episode_length)
   spec = np.array([[0, 3, 0], [5, 0, 1]])

@@ -1,10 +1,11 @@
 """DOMINO trainer: GAE, the repulsive intrinsic reward, the Lagrange constraint, one short
 training run on the fake env (fast CPU stand-in for Solo12 with the same interface)."""
 
-import numpy as np
-import pytest
+import chex
 import jax
 import jax.numpy as jnp
+import numpy as np
+import pytest
 
 from doi_jax.domino import diversity, ppo, trainer
 from doi_jax.domino.config import NAMED
@@ -163,4 +164,7 @@ def test_feature_count_comes_from_the_env_and_parameter_paths_stay():
     jax.eval_shape(tr.iteration, state)
   actor = state.params["actor"]["params"]
   assert sorted(actor) == ["MLP_0", "log_std"]
+  # init_policy (what loading a policy checkpoint needs, no env) makes exactly init's actor and normaliser.
+  key = jax.random.PRNGKey(3)
+  chex.assert_trees_all_equal(tr.init_policy(key), trainer.policy_tree(jax.jit(tr.init)(key)))
   assert sorted(actor["MLP_0"]) == [f"Dense_{i}" for i in range(len(cfg.hidden_sizes) + 1)]

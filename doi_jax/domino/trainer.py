@@ -163,6 +163,12 @@ class Trainer:
     tree = jax.tree.map(lambda _: rep, state)
     return tree.replace(env=jax.tree.map(lambda _: env, state.env))
 
+  def init_policy(self, key) -> dict:
+    """What a policy checkpoint holds — {"actor", "normalizer"} — as `init(key)` makes them, without the envs."""
+    x = jnp.zeros((1, self.obs_size + self.cfg.num_skills))
+    return {"actor": self.actor.init(jax.random.split(key, 4)[0], x),
+            "normalizer": ppo.init_normalizer(self.obs_size)}
+
   def init(self, key) -> TrainState:
     cfg = self.cfg
     k_actor, k_critic, k_env, k_state = jax.random.split(key, 4)
@@ -396,7 +402,7 @@ def train(env, cfg: DominoConfig, out_dir, progress: bool = True, stop_after: in
 def load_policies(trainer: Trainer, out_dir, steps) -> list:
   """The saved (actor params, normaliser) of each checkpoint iteration in `steps`."""
   key = jax.random.PRNGKey(0)
-  abstract = jax.eval_shape(lambda k: policy_tree(trainer.init(k)), key)
+  abstract = jax.eval_shape(trainer.init_policy, key)
   ckpts = Checkpoints(Path(out_dir))
   try:
     missing = [s for s in steps if s not in ckpts.policies.all_steps()]
