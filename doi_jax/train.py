@@ -448,10 +448,13 @@ def load_run(run_dir: str | os.PathLike) -> TrainedRun:
   eps, fs = cfg.sweep()
   tr = Trainer(dataclasses.replace(cfg, batch_size=1), ds["obs_dim"], ds["act_dim"],
                len(ds["projection"]), ds["num_rows"], make_mesh(1))
-  k = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), 0)
-  target = {"expert": tr.init_expert(k), "doi": stack(tr.init_doi(k), len(eps)),
-            "outer_step": jnp.int32(0), "obs_mean": jnp.zeros(ds["obs_dim"]),
-            "obs_std": jnp.ones(ds["obs_dim"])}
+  # The checkpoint's layout only (shapes, dtypes, one device): initialising the networks and optimiser states
+  # op by op, only to overwrite them, cost tens of seconds on a CPU.
+  layout = jax.eval_shape(lambda k: {"expert": tr.init_expert(k), "doi": stack(tr.init_doi(k), len(eps)),
+                                     "outer_step": jnp.int32(0), "obs_mean": jnp.zeros(ds["obs_dim"]),
+                                     "obs_std": jnp.ones(ds["obs_dim"])}, jax.random.PRNGKey(0))
+  device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+  target = jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=device), layout)
   with runs.Checkpoints(run_dir / "checkpoints", read_only=True) as ckpt:
     tree = ckpt.restore(ckpt.latest(), target)
   mean, std = tree["obs_mean"], tree["obs_std"]
