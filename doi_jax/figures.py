@@ -118,9 +118,11 @@ def panels(path, x: Sequence[float], specs: Sequence[tuple[str, str, Mapping[str
 
 def return_and_height_std(path, eps: Sequence[float], return_pct: np.ndarray, height_std: Mapping[str, Sequence],
                           return_pct_spread: np.ndarray | None = None, xlabel: str = "KL bound ε",
-                          title_suffix: str = "") -> Path:
+                          title_suffix: str = "", diversity_label: str = "std over skills of mean base height (m)",
+                          diversity_title: str = "Behavioural diversity (base height)") -> Path:
   """Fig. 3b (and S2). `return_pct [E, Z]`: each skill's return as % of the SMODICE expert (dots), mean over
-  skills as a line; `height_std`: {"mean": [E], optional "lo"/"hi"} std over skills of the mean base height.
+  skills as a line; `height_std`: {"mean": [E], optional "lo"/"hi"} the behaviour statistic across skills (Solo12:
+  the std over skills of the mean base height; `diversity_label` / `diversity_title` name another env's).
   `return_pct_spread [E]`: optional ± spread of the skill-mean across training seeds.
   """
   x = np.asarray(eps, np.float64)
@@ -148,8 +150,8 @@ def return_and_height_std(path, eps: Sequence[float], return_pct: np.ndarray, he
   else:
     a2.plot(x, m, marker="o", color="tab:purple")
   a2.set_xlabel(xlabel)
-  a2.set_ylabel("std over skills of mean base height (m)")
-  a2.set_title("Behavioural diversity (base height)" + title_suffix)
+  a2.set_ylabel(diversity_label)
+  a2.set_title(diversity_title + title_suffix)
   a2.set_xticks(x)
   a2.grid(alpha=0.3)
   return _save(fig, path)

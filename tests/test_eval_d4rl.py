@@ -114,9 +114,15 @@ def _eval(run: Path, data: Path, out: Path) -> dict:
   return json.loads((out / "eval.json").read_text())  # strict JSON (no NaN)
 
 
-def test_eval_walker2d_normalised_score_psi_and_torso_height(walker_run):
+def test_eval_walker2d_normalised_score_psi_and_torso_height(walker_run, monkeypatch):
+  from doi_jax import figures
   root, data, run = walker_run
+  drawn, draw = {}, figures.return_and_height_std
+  monkeypatch.setattr(figures, "return_and_height_std", lambda *a, **k: drawn.update(k) or draw(*a, **k))
   ev = _eval(run, data, root / "eval_ref")
+  # Fig. 3b's right panel names walker2d's statistic, not Solo12's base height
+  assert drawn["diversity_label"] == "std over skills of the mean torso height (m)"
+  assert drawn["diversity_title"] == "Behavioural diversity (torso height)"
   on = ev["online"]
   assert ev["env"] == "walker2d" and ev["episode_length"] == STEPS and on["episodes"] == 2
   # walker2d takes an episode length, not Solo12's command or domain randomisation

@@ -87,12 +87,20 @@ def make_figures(res: RunResult, agg: dict, fig_dir: Path, prefix: str = "") -> 
                   {"fixed σ" + (seeds_note or ", 95% bootstrap CI"): _series(agg, "sr_distance", on["sr_distance"])}))
     figures.panels(fname("figS1", "figS1_fixed_sigma_diversity"), x, pan, sw["xlabel"],
                    "Supplementary D: diversity with a fixed multiplier σ(μ_z)")
-  if on is not None and on.get("base_height_std") is not None:
+  # The right panel: the env's behaviour statistic (Solo12: base-height std; ant: direction spread), where measured.
+  from doi_jax.evaluation import behaviour as B
+  beh = B.of(res.summary.get("env"))
+  across, label, title = "base_height_std", "std over skills of mean base height (m)", "base height"
+  if beh is not None and on is not None and on.get(beh.across) is not None:
+    across, label, title = beh.across, beh.statistic, beh.quantity
+    if beh.kind == "direction":
+      label, title = "mean angle between skills' directions of travel (deg)", "direction of travel"
+  if on is not None and on.get(across) is not None:
     spread = (np.asarray(agg["return_pct_expert_mean"]["std"]) if agg["return_pct_expert_mean"]["n"] > 1 else None)
     key, stem = ("figS2", "figS2_fixed_sigma_return") if fixed else ("fig3b", "fig3b_return_and_height_std")
-    figures.return_and_height_std(fname(key, stem), x, _return_pct(on),
-                                  _series(agg, "base_height_std", on["base_height_std"]), spread, xlabel=sw["xlabel"],
-                                  title_suffix=" (fixed σ)" if fixed else "")
+    figures.return_and_height_std(fname(key, stem), x, _return_pct(on), _series(agg, across, on[across]), spread,
+                                  xlabel=sw["xlabel"], title_suffix=" (fixed σ)" if fixed else "",
+                                  diversity_label=label, diversity_title=f"Behavioural diversity ({title})")
 
   if res.log:
     steps = np.asarray([r["outer_step"] for r in res.log])
