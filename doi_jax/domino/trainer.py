@@ -171,13 +171,14 @@ class Trainer:
 
   def init(self, key) -> TrainState:
     cfg = self.cfg
-    k_actor, k_critic, k_env, k_state = jax.random.split(key, 4)
+    _, k_critic, k_env, k_state = jax.random.split(key, 4)  # the first is init_policy's
     x = jnp.zeros((1, self.obs_size + cfg.num_skills))
-    params = {"actor": self.actor.init(k_actor, x), "critic": self.critic.init(k_critic, x)}
+    policy = self.init_policy(key)
+    params = {"actor": policy["actor"], "critic": self.critic.init(k_critic, x)}
     env = init_env_carry(self.env, k_env, cfg.num_envs)
     num_features = env.state.info["phi"].shape[-1]
     return TrainState(
-        params=params, opt_state=self.optimizer.init(params), normalizer=ppo.init_normalizer(self.obs_size),
+        params=params, opt_state=self.optimizer.init(params), normalizer=policy["normalizer"],
         sf=diversity.init_sf(cfg.num_skills, num_features),
         lagrange=diversity.init_lagrange(cfg.num_skills, cfg.lagrange_lr, cfg.lagrange_init),
         env=env, key=k_state, iteration=jnp.zeros((), jnp.int32))
