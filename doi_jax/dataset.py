@@ -84,6 +84,17 @@ class ExpertData:
   attrs: dict[str, Any]
 
 
+def fingerprint(*arrays: np.ndarray) -> str:
+  """A short hash of the arrays' dtypes, shapes and contents: the same data anywhere give the same string."""
+  import hashlib
+  h = hashlib.blake2b(digest_size=12)
+  for a in arrays:
+    a = np.ascontiguousarray(a)
+    h.update(f"{a.dtype.str}{a.shape};".encode())
+    h.update(memoryview(a).cast("B"))
+  return h.hexdigest()
+
+
 def episode_starts(terminals: np.ndarray, timeouts: np.ndarray) -> np.ndarray:
   """bool [N]: row 0 and every row that follows a terminal or a time-out."""
   ends = np.logical_or(terminals, timeouts)

@@ -98,9 +98,22 @@ def parse_args(argv: list[str]) -> tuple[str | None, str | None, str, DOIConfig]
 
 
 def _dataset_summary(offline) -> dict:
+  from doi_jax.dataset import fingerprint
   return {"num_rows": int(offline.num_rows), "obs_dim": int(offline.obs_dim),
           "act_dim": int(offline.act_dim), "projection": [int(i) for i in offline.projection],
-          "env": offline.env_name, "num_episodes": int(offline.init_mask.sum())}
+          "env": offline.env_name, "num_episodes": int(offline.init_mask.sum()),
+          "fingerprint": fingerprint(offline.observations, offline.actions, offline.next_observations,
+                                     offline.terminals, offline.timeouts)}
+
+
+def _expert_summary(expert, source: dict | None) -> dict:
+  """What D_E was (the states' count and contents) and how it was given (`--expert` / `--expert-share`)."""
+  from doi_jax.dataset import fingerprint
+  source = source or {}
+  path = source.get("expert")
+  return {"num_states": int(expert.observations.shape[0]), "fingerprint": fingerprint(expert.observations),
+          "path": str(Path(path).resolve()) if path is not None else None,
+          "share": None if source.get("expert_share") is None else float(source["expert_share"])}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -110,8 +123,12 @@ def main(argv: list[str] | None = None) -> int:
   except SystemExit as e:  # --help, or tyro's own usage error
     return int(e.code or 0)
   cmd.validate()
-  fit_dataset(cmd.data, cmd.out, cmd.cfg, config_name=cmd.config, progress=cmd.progress, expert=cmd.expert,
-              expert_share=cmd.expert_share)
+  t0 = time.time()
+  res = fit_dataset(cmd.data, cmd.out, cmd.cfg, config_name=cmd.config, progress=cmd.progress, expert=cmd.expert,
+                    expert_share=cmd.expert_share)
+  eps, _ = cmd.cfg.sweep()
+  print(f"{PROG}: wrote {cmd.out}/ratios.npz ({len(eps)} sweep entries × {cmd.cfg.num_skills} skills, outer step "
+        f"{res['outer_step']}) in {time.time() - t0:.0f} s\nnext: doi eval --run {cmd.out}")
   return 0
 
 
@@ -133,16 +150,22 @@ def fit_dataset(data: str | os.PathLike, out: str | os.PathLike, config: str | D
   check_out_folder(out)  # before the dataset is read: a path through a file fails at once
   maybe_initialize_distributed()
   from doi_jax.dataset import load_pair
-  offline, expert = load_pair(data, expert=expert, expert_share=expert_share)
-  return fit(cfg, offline, expert, Path(out), config_name=name or config_name, data_dir=str(data),
-             num_devices=num_devices, stop_after=stop_after, progress=progress)
+  offline, expert_data = load_pair(data, expert=expert, expert_share=expert_share)
+  return fit(cfg, offline, expert_data, Path(out), config_name=name or config_name, data_dir=str(data),
+             num_devices=num_devices, stop_after=stop_after, progress=progress,
+             expert_source={"expert": None if expert is None else str(expert), "expert_share": expert_share})
 
 
-def run_record(cfg: DOIConfig, offline, config_name: str | None, data_dir: str | None) -> dict:
-  """config.json without its provenance: what a resume compares is `config` and `dataset`."""
-  return {"config": configs.to_dict(cfg), "dataset": _dataset_summary(offline),
-          "config_name": config_name, "data": str(Path(data_dir).resolve()) if data_dir else None,
-          "format_version": 1}
+def run_record(cfg: DOIConfig, offline, config_name: str | None, data_dir: str | None, expert=None,
+               expert_source: dict | None = None) -> dict:
+  """config.json without its provenance: what a resume compares is `config`, `dataset` and `expert` (the data by
+  their contents, not their paths: a moved data folder still resumes, other data of the same shape do not)."""
+  rec = {"config": configs.to_dict(cfg), "dataset": _dataset_summary(offline),
+         "config_name": config_name, "data": str(Path(data_dir).resolve()) if data_dir else None,
+         "format_version": 1}
+  if expert is not None:
+    rec["expert"] = _expert_summary(expert, expert_source)
+  return rec
 
 
 def check_out_folder(path: str | os.PathLike, option: str = "--out") -> Path:
@@ -183,12 +206,27 @@ def check_run_dir(run_dir: Path, record: dict) -> bool:
       raise ValueError("not a JSON object")
   except (OSError, ValueError) as e:
     raise UserError(f"{cfg_path}: unreadable ({e}); use a fresh --out folder") from None
-  diffs = runs.config_diff({"config": record["config"], "dataset": record["dataset"]},
-                           {"config": old.get("config"), "dataset": old.get("dataset")}, where="RUN")
+  now, before = _compared(record), _compared(old)
+  # A run written before a field was recorded (no data fingerprint, no `expert`) is compared on what it has.
+  if "expert" not in before:
+    now.pop("expert", None)
+  for part in ("dataset", "expert"):
+    if isinstance(before.get(part), dict) and isinstance(now.get(part), dict):
+      now[part] = {k: v for k, v in now[part].items() if k in before[part]}
+  diffs = runs.config_diff(now, before, where="RUN")
   if diffs:
     raise UserError(f"--out {str(run_dir)!r} holds another run (config.json differs: "
                     + "; ".join(diffs[:8]) + "); choose another --out or repeat that run's options")
   return True
+
+
+def _compared(record: dict) -> dict:
+  """The parts of a config.json that must match for a run to resume: the config and the data's contents."""
+  out = {"config": record.get("config"), "dataset": dict(record.get("dataset") or {})}
+  expert = record.get("expert")
+  if isinstance(expert, dict):
+    out["expert"] = {k: expert.get(k) for k in ("num_states", "fingerprint", "share") if k in expert}
+  return out
 
 
 def _latest_checkpoint(path: Path) -> int | None:
@@ -246,7 +284,7 @@ def _first_nonfinite_precompute(metrics: dict[str, np.ndarray]) -> tuple[int, st
 
 def fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name: str | None = None,
         data_dir: str | None = None, num_devices: int | None = None,
-        stop_after: int | None = None, progress: bool = True) -> dict:
+        stop_after: int | None = None, progress: bool = True, expert_source: dict | None = None) -> dict:
   """Trains (or resumes) a run in `run_dir` on loaded datasets (`fit_dataset` reads a folder).
 
   Returns {"outer_step", "log_eta", ...} of the end. stop_after: stop (as if killed) once this many outer steps
@@ -256,11 +294,11 @@ def fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name: str | No
   cfg.validate()
   with jax.default_matmul_precision(cfg.matmul_precision):
     return _fit(cfg, offline, expert, Path(run_dir), config_name=config_name, data_dir=data_dir,
-                num_devices=num_devices, stop_after=stop_after, progress=progress)
+                num_devices=num_devices, stop_after=stop_after, progress=progress, expert_source=expert_source)
 
 
 def _fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name, data_dir, num_devices, stop_after,
-         progress) -> dict:
+         progress, expert_source) -> dict:
   import jax
   import jax.numpy as jnp
   from doi_jax.doi.trainer import Normalizer, get_trainer, make_mesh, put_data, stack
@@ -268,7 +306,7 @@ def _fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name, data_di
   if cfg.batch_size > offline.num_rows:
     raise UserError(f"--batch-size {cfg.batch_size}: larger than the dataset ({offline.num_rows} rows in "
                     f"{offline.path})")
-  record = run_record(cfg, offline, config_name, data_dir)
+  record = run_record(cfg, offline, config_name, data_dir, expert, expert_source)
   resume = check_run_dir(run_dir, record)
   eps, fsig = cfg.sweep()
   eps_arr, fs_arr = np.asarray(eps, np.float32), np.asarray(fsig, np.float32)
@@ -290,6 +328,10 @@ def _fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name, data_di
   if resume:
     ckpt = runs.Checkpoints(run_dir / "checkpoints", cfg.keep_checkpoints)
     latest = ckpt.latest()
+    if is_main:
+      what = ("already trained: ratios.npz is computed again from its last checkpoint" if latest >= cfg.outer_steps
+              else f"resuming from outer step {latest} of {cfg.outer_steps}")
+      print(f"{PROG}: {run_dir} {what} (the same config and data)", file=sys.stderr, flush=True)
     tree = ckpt.restore(latest, target())
     expert_state, states, step = tree["expert"], tree["doi"], int(tree["outer_step"])
     log_eta_e = tr.expert_log_ratios_jit(expert_state, data)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import shutil
 from pathlib import Path
 
 import h5py
@@ -74,7 +75,9 @@ def test_eval_out_that_is_a_file_is_refused_before_the_simulation(tmp_path, caps
   """A hand-made run folder that `doi eval` would evaluate; the refusal must come before evaluate_run."""
   run = tmp_path / "run"
   run.mkdir()
+  _refused(["eval", "--run", str(run)], capsys, f"{str(run)!r} is not a `doi train` run folder (no config.json")
   (run / "config.json").write_text(json.dumps({"config": {"fixed_sigma": []}, "dataset": {"env": None}}))
+  _refused(["eval", "--run", str(run)], capsys, "ratios.npz: missing", "has not finished training")
   np.savez(run / "ratios.npz", epsilon=np.array([0.0, 1.0]), eta=np.ones((2, 2, 5)), eta_expert=np.ones(5),
            fixed_sigma=np.full(2, np.nan))
 
@@ -132,6 +135,29 @@ def test_early_failures_write_nothing_and_a_folder_without_checkpoint_is_fresh(d
   assert [json.loads(l)["outer_step"] for l in (run / "metrics.jsonl").read_text().splitlines()] == [1, 2, 3, 4]
   assert (run / "ratios.npz").is_file()
   assert train.load_run(run).outer_step == 4
+
+  # The run is its data too: other data of the same shape (another seed), or D_E given another way, is another run,
+  # refused with nothing touched; the same data in another folder resume it, and the command it records says how
+  # D_E was given.
+  done = _tree(run)
+  other = write_synthetic(tmp_path / "other", n_episodes=10, episode_length=30, seed=1)
+  _refused(["train", "--data", str(other), "--out", str(run), *TINY], capsys, "holds another run",
+           "dataset.fingerprint")
+  assert cli_main(["train", *args, "--expert-share", "0.5"]) == 2  # stderr: the note on D_E, then the refusal
+  err = capsys.readouterr().err.strip().splitlines()[-1]
+  assert "holds another run" in err and "expert.share: None in RUN, 0.5 now" in err, err
+  assert _tree(run) == done
+  moved = Path(shutil.copytree(data_dir, tmp_path / "moved"))
+  capsys.readouterr()
+  assert cli_main(["train", "--data", str(moved), "--out", str(run), *TINY]) == 0
+  out = capsys.readouterr().out
+  assert f"wrote {run}/ratios.npz (2 sweep entries × 2 skills, outer step 4)" in out and f"doi eval --run {run}" in out
+  share_run = tmp_path / "share"
+  assert cli_main(["train", "--data", str(data_dir), "--out", str(share_run), *TINY, "--expert-share", "0.5"]) == 0
+  from doi_jax.evaluation.inputs import train_command
+  rec = json.loads((share_run / "config.json").read_text())
+  assert rec["expert"]["share"] == 0.5 and rec["expert"]["path"] is None
+  assert "--expert-share 0.5" in train_command(share_run, rec)
 
 
 # ------------------------------------------------------------------ 3. accepted though meaningless

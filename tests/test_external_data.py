@@ -394,13 +394,16 @@ def test_doi_convert_writes_native_files_and_never_overwrites_without_force(tmp_
   off, ex = dataset.load_pair(out)
   assert off.projection.tolist() == [0, 1] and off.infos["is_expert"].sum() == ex.observations.shape[0] == 5
 
+  text = tmp_path / "notes.hdf5"
+  text.write_text("not HDF5")
   for argv, needle in (
       (["--from", "minari", str(src), "--expert", str(exp)], "is a d4rl dataset"),
       ([str(src)], "give the expert states D_E"),
       ([str(src), "--expert", str(exp), "--projection", "0,7"], "--projection '0,7': indices out of range"),
       ([str(src), "--expert", str(exp), "--projection", "a"], "expected comma-separated integer"),
       ([str(tmp_path / "nope.hdf5"), "--expert", str(exp)], "does not exist"),
-      ([str(out / "offline.hdf5"), "--expert", str(exp)], "already in this project's format")):
+      ([str(out / "offline.hdf5"), "--expert", str(exp)], "already in this project's format"),
+      ([str(text)], "is not an HDF5 file: give a D4RL .hdf5 file or a Minari dataset folder")):
     capsys.readouterr()
     assert cli_main(["convert", *argv, "--out", str(tmp_path / "other")]) == 2
     assert needle in capsys.readouterr().err, (argv, needle)

@@ -2,7 +2,8 @@
 ran, the seed runs to aggregate with it, its dataset folder and the env settings that reproduce the data.
 
 config.json is `doi train`'s record (doi_jax/train.py `run_record`): {"config": the DOIConfig fields, "dataset":
-{"env", "num_rows", ...}, "config_name", "data": the dataset folder, "format_version"}.
+{"env", "num_rows", "fingerprint", ...}, "expert": {"num_states", "fingerprint", "path", "share"} (D_E and how it was
+given), "config_name", "data": the dataset folder, "format_version"}.
 """
 
 from __future__ import annotations
@@ -45,6 +46,8 @@ def check_run_dir(run: str | os.PathLike) -> Path:
   run = Path(run)
   if not run.is_dir():
     raise UserError(f"run folder {str(run)!r} does not exist (expected the --out folder of `doi train`)")
+  if not (run / "config.json").is_file():
+    raise UserError(f"{str(run)!r} is not a `doi train` run folder (no config.json in it)")
   if not (run / "ratios.npz").is_file():
     raise UserError(f"{run / 'ratios.npz'}: missing — this run has not finished training "
                     f"(`doi train` writes ratios.npz at the end)")
@@ -112,6 +115,11 @@ def train_command(run: Path, config: dict) -> str | None:
   parts = ["doi train"]
   if config.get("data"):
     parts.append(f"--data {shlex.quote(str(config['data']))}")
+  expert = config.get("expert") if isinstance(config.get("expert"), dict) else {}
+  if expert.get("path"):
+    parts.append(f"--expert {shlex.quote(str(expert['path']))}")
+  if expert.get("share") is not None:
+    parts.append(f"--expert-share {expert['share']:g}")
   parts += [f"--config {shlex.quote(name)}", f"--out {shlex.quote(str(run))}"]
   base = configs.to_dict(NAMED[name]) if name in NAMED else {}
   for k, v in config["config"].items():

@@ -80,6 +80,14 @@ def detect(path: str | Path) -> str:
   return "d4rl"
 
 
+def _is_hdf5(path: Path) -> bool:
+  import h5py
+  try:
+    return bool(h5py.is_hdf5(path))
+  except OSError:
+    return False
+
+
 def single_source_message(path: str) -> str:
   fmt = detect(path)
   what = {"d4rl": "a D4RL HDF5 file", "minari": "a Minari dataset folder"}.get(fmt, "an HDF5 file")
@@ -238,18 +246,20 @@ def convert(src: str | Path, out: str | Path, *, fmt: str | None = None, expert:
   for t in targets:
     if (t.exists() or t.is_symlink()) and not force:
       raise UserError(f"{str(t)!r} exists: pass --force to overwrite it")
+  if not src_path.exists():
+    raise UserError(f"SRC {str(src_path)!r} does not exist")
+  if src_path.is_file() and not _is_hdf5(src_path):
+    raise UserError(f"SRC {str(src_path)!r} is not an HDF5 file: give a D4RL .hdf5 file or a Minari dataset folder")
+  found = detect(src_path)
+  if found == "native":
+    raise UserError(f"SRC {str(src_path)!r} is already in this project's format: `doi train --data` reads it as "
+                    f"it is")
+  if fmt not in (None, "auto") and fmt != found:
+    raise UserError(f"--from {fmt}: SRC {str(src_path)!r} is a {found} dataset")
   if (expert is None) == (share is None):
     raise UserError("give the expert states D_E: --expert SRC2 (a D4RL file, e.g. the -expert-v2 one, or a Minari "
                     "folder) or --expert-share F (the states of the fraction F of SRC's episodes with the highest "
                     "return)")
-  if not src_path.exists():
-    raise UserError(f"SRC {str(src_path)!r} does not exist")
-  found = detect(src_path)
-  if found == "native":
-    raise UserError(f"SRC {str(src_path)!r} is already in this project's format (or not an HDF5 file): "
-                    f"`doi train --data` reads it as it is")
-  if fmt not in (None, "auto") and fmt != found:
-    raise UserError(f"--from {fmt}: SRC {str(src_path)!r} is a {found} dataset")
   if isinstance(projection, str):
     projection = parse_projection(projection)
   s = read_source(src_path, found, projection=projection, env=env)
