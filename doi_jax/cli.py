@@ -34,6 +34,18 @@ Python:   from doi_jax import collect, fit, load_run, make_inference_fn   (see `
 """
 
 
+def _import_mjx_quietly() -> None:
+  """mujoco.mjx prints "Failed to import warp" (twice) on import where its optional GPU backend is absent, which is
+  every install of this project; the simulator does not use that backend."""
+  import contextlib
+  import io
+  with contextlib.redirect_stdout(io.StringIO()):
+    try:
+      import mujoco.mjx  # noqa: F401
+    except ImportError:  # reported, with its cause, by the command that needs it
+      pass
+
+
 def main(argv: list[str] | None = None) -> int:
   argv = sys.argv[1:] if argv is None else list(argv)
   if not argv or argv[0] in ("-h", "--help"):
@@ -47,6 +59,8 @@ def main(argv: list[str] | None = None) -> int:
   if cmd not in COMMANDS:
     print(f"doi: error: unknown command {cmd!r}; choose from {', '.join(COMMANDS)}", file=sys.stderr)
     return 2
+  if cmd in ("collect", "eval") and not any(a in ("-h", "--help") for a in rest):
+    _import_mjx_quietly()
   module = importlib.import_module(COMMANDS[cmd][0])
   try:
     return int(module.main(rest) or 0)

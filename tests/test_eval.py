@@ -225,7 +225,7 @@ def test_eval_options_read_naturally_and_help_lists_each_with_its_default(capsys
   for f in fields:
     assert f"--{f.name.replace('_', '-')}" in out, f.name
   assert "--video, --no-video" in out and "--obstacle, --no-obstacle" in out and "--no-no-" not in out
-  assert out.count("(default:") == len(fields)
+  assert out.count("(default:") == len(fields) - 1 and "--run RUN" in out and "(required)" in out  # --run: none
 
 
 def _write_tiny_solo12_data(d: Path, n_ep: int = 6, t_len: int = 10) -> Path:

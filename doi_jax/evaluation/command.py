@@ -9,6 +9,9 @@ import shlex
 import sys
 import time
 from pathlib import Path
+from typing import Annotated
+
+import tyro
 
 from doi_jax import configs
 from doi_jax.errors import UserError
@@ -23,12 +26,12 @@ from doi_jax.fileio import write_json
 @dataclasses.dataclass(frozen=True)
 class EvalConfig:
   """Options of `doi eval` (any field: `--field value`)."""
-  run: str = ""
+  run: Annotated[str, tyro.conf.arg(metavar="RUN", help_behavior_hint="(required)")] = ""
   """Run folder written by `doi train` (holds config.json, ratios.npz, checkpoints/, metrics.jsonl)."""
-  data: str | None = None
+  data: Annotated[str | None, tyro.conf.arg(metavar="DIR")] = None
   """Dataset folder with offline.hdf5; unset = the one recorded in RUN/config.json. Needed for the data
   expert's return and the per-behaviour η shares; evaluation goes on without it."""
-  out: str | None = None
+  out: Annotated[str | None, tyro.conf.arg(metavar="DIR")] = None
   """Where to write eval.json, figures/, videos/, report.md; unset = RUN."""
   episodes: int = 32
   """Monte Carlo episodes per policy (each ε × skill, and the SMODICE expert)."""

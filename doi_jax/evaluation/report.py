@@ -291,10 +291,10 @@ def report_sections(s: dict, agg: dict, figs: dict[str, str]) -> list[str]:
       parts.append(f"direction of travel {_heading(ex[beh.per_skill])}")
     parts.append(f"fall rate {_ci(ex['fall_rate'], 100, 0)} %")
     L += ["", "### Online (Monte Carlo in MJX; 95% CIs in brackets)", "",
-          f"SMODICE expert π_E: {', '.join(parts)} ({ex['return']['n']} episodes)."]
+          f"SMODICE expert π_E: {', '.join(parts)} ({_count(ex['return']['n'], 'episode')})."]
     if on["data_expert_return"]:
       d = on["data_expert_return"]
-      L.append(f"\nData expert (episodes of D_O with infos/is_expert): return {_ci(d)} ({d['n']} episodes).")
+      L.append(f"\nData expert (episodes of D_O with infos/is_expert): return {_ci(d)} ({_count(d['n'], 'episode')}).")
     if scored:
       ref = on.get("reference_returns")
       L.append(f"\nNormalised score (D4RL): 100 · (R − R_random) / (R_expert − R_random) with the data's reference "
@@ -339,6 +339,11 @@ def report_sections(s: dict, agg: dict, figs: dict[str, str]) -> list[str]:
     L += ["", "| entry | " + " | ".join(c for c, _ in cols) + " |", "|---|" + "---|" * len(cols)]
     for e, lab in enumerate(labels):
       L.append(f"| {lab} | " + " | ".join(f(e) for _, f in cols) + " |")
+    if len(cols) > 1:
+      L += ["", "The distances and spreads across skills are of per-skill means over episodes, so episode noise alone "
+            "makes them positive. Their 95% intervals are basic bootstrap intervals (episodes resampled per skill), "
+            "which correct for that bias; an interval that ends at its estimate means the resampled values all lay "
+            "above it: the skills differ by no more than the noise shows."]
     if agg["l1_pairwise"]["n"] > 1 and "sr_distance" in agg:
       keys = [k for k in SEED_KEYS if k in agg] + [k for k in SEED_COLUMNS if k not in SEED_KEYS and k in agg]
       L += ["", f"Across {agg['l1_pairwise']['n']} seeds (mean ± std):", "",
@@ -370,6 +375,10 @@ def report_sections(s: dict, agg: dict, figs: dict[str, str]) -> list[str]:
   return L
 
 
+def _count(n: int, noun: str) -> str:
+  return f"{n} {noun}" + ("" if n == 1 else "s")
+
+
 def write_report(path: Path, main: RunResult, agg: dict, figs: dict[str, str], videos: list[str], argv: list[str],
                  fs: tuple[RunResult, dict, dict[str, str]] | None = None) -> None:
   """RUN/report.md: setup, the commands, every table and figure, the videos."""
@@ -377,7 +386,7 @@ def write_report(path: Path, main: RunResult, agg: dict, figs: dict[str, str], v
   sw = s["sweep"]
   L = [f"# Evaluation of `{s['run']}`", ""]
   L.append(f"- sweep: {', '.join(sw['labels'])}; {s['num_skills']} skills; {s['offline']['num_rows']} offline "
-           f"transitions; dataset env `{s.get('env')}`" + (f"; data `{s['data']}`" if s.get("data") else ""))
+           f"transitions; dataset env " + (f"`{s['env']}`" if s.get("env") else "not recorded") + (f"; data `{s['data']}`" if s.get("data") else ""))
   if s["online"]:
     L.append(f"- Monte Carlo in MJX: {s['online']['episodes']} episodes × {s['episode_length']} steps per policy "
              f"(every sweep entry × skill, and the SMODICE expert), γ = {s['gamma']} for ψ_z, env settings "
