@@ -59,10 +59,10 @@ def main(argv: list[str] | None = None) -> int:
   if cmd not in COMMANDS:
     print(f"doi: error: unknown command {cmd!r}; choose from {', '.join(COMMANDS)}", file=sys.stderr)
     return 2
-  if cmd in ("collect", "eval") and not any(a in ("-h", "--help") for a in rest):
-    _import_mjx_quietly()
-  module = importlib.import_module(COMMANDS[cmd][0])
   try:
+    if cmd in ("collect", "eval") and not any(a in ("-h", "--help") for a in rest):
+      _import_mjx_quietly()
+    module = importlib.import_module(COMMANDS[cmd][0])
     return int(module.main(rest) or 0)
   except UserError as e:
     print(f"doi {cmd}: error: {e}", file=sys.stderr)

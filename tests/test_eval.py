@@ -181,6 +181,23 @@ def test_eval_without_simulator_writes_offline_metrics_and_figures(synthetic_run
   for f in ev["figures"].values():
     assert f"figures/{f}" in report
 
+  # Interrupted once its new figures are drawn, an evaluation leaves the earlier one whole: the figures that
+  # eval.json and report.md name, not new ones beside them; the run resumes (is redone) by the same command.
+  from doi_jax.evaluation import command
+  before = {p.relative_to(synthetic_run): p.read_bytes() for p in synthetic_run.rglob("*")
+            if p.is_file() and p.parts[-2] in ("figures", synthetic_run.name) and p.suffix in (".png", ".json", ".md")}
+
+  def draw_then_interrupt(*a, **k):
+    command_make_figures(*a, **k)
+    raise KeyboardInterrupt
+  command_make_figures = command.make_figures
+  with pytest.MonkeyPatch.context() as mp:
+    mp.setattr(command, "make_figures", draw_then_interrupt)
+    assert cli_main(["eval", "--run", str(synthetic_run), "--bootstrap", "50"]) == 130
+  after = {p.relative_to(synthetic_run): p.read_bytes() for p in synthetic_run.rglob("*")
+           if p.is_file() and p.parts[-2] in ("figures", synthetic_run.name) and p.suffix in (".png", ".json", ".md")}
+  assert after == before
+
 
 def test_eval_bad_input_is_a_user_error(tmp_path, capsys):
   """Every refusal names the file or option. (A hand-made run folder: the checks come before any training output

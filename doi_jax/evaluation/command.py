@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import shlex
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -122,6 +123,19 @@ def _set_gl_backend() -> None:
     log(f"{_video.GL_HINT}; MUJOCO_GL=disabled, no videos")
 
 
+STAGE = ".eval-partial"
+
+
+def _replace_folder(new: Path, dest: Path) -> None:
+  """Puts the folder `new` at `dest`, the earlier `dest` (if any) removed only once `new` is in place."""
+  old = dest.with_name(dest.name + ".old")
+  shutil.rmtree(old, ignore_errors=True)
+  if dest.exists():
+    dest.rename(old)
+  new.rename(dest)
+  shutil.rmtree(old, ignore_errors=True)
+
+
 def _evaluate_group(run: Path, seeds: list[Path], cfg: EvalConfig, data_dir: Path | None
                     ) -> tuple[RunResult, list[RunResult], dict]:
   """`run` and its seed runs (no videos; each on its own recorded dataset unless --data is given), aggregated."""
@@ -154,36 +168,47 @@ def main(argv: list[str] | None = None) -> int:
                       "--fixed-sigma ...)")
 
   main_res, results, agg = _evaluate_group(run, seed_runs, cfg, data_dir)
-  fig_dir = out_dir / "figures"
-  figs = make_figures(main_res, agg, fig_dir)
-  fs = None
-  if fs_run is not None:
-    fs_data = data_dir if cfg.data else (data_dir_of(None, read_config(fs_run)) or data_dir)
-    fs_res, _, fs_agg = _evaluate_group(fs_run, [], dataclasses.replace(cfg, video=False), fs_data)
-    fs = (fs_res, fs_agg, make_figures(fs_res, fs_agg, fig_dir, prefix="fixed_sigma_"))
+  # Figures and videos go to a staging folder first and replace the earlier ones only once eval.json and report.md
+  # can follow: an interrupted evaluation leaves the earlier one whole, not new figures beside an old report.
+  stage = out_dir / STAGE
+  shutil.rmtree(stage, ignore_errors=True)
+  fig_dir = stage / "figures"
+  try:
+    figs = make_figures(main_res, agg, fig_dir)
+    fs = None
+    if fs_run is not None:
+      fs_data = data_dir if cfg.data else (data_dir_of(None, read_config(fs_run)) or data_dir)
+      fs_res, _, fs_agg = _evaluate_group(fs_run, [], dataclasses.replace(cfg, video=False), fs_data)
+      fs = (fs_res, fs_agg, make_figures(fs_res, fs_agg, fig_dir, prefix="fixed_sigma_"))
 
-  videos: list[str] = []
-  if cfg.video and main_res.qpos is not None:
-    t0 = time.time()
-    try:
-      videos = make_videos(main_res, cfg, out_dir / "videos")
-      log(f"{len(videos)} videos in {time.time() - t0:.1f} s")
-    except Exception as e:  # a missing GL backend must not cost the numbers: report it and write the rest
-      hint = ("" if any(k in str(e) for k in ("OpenGL", "imageio-ffmpeg", "no renderer"))  # they say what to do
-              else "for videos install libosmesa6 or use MUJOCO_GL=egl on a GPU; ")
-      msg = (f"videos failed ({type(e).__name__}: {e}); MUJOCO_GL={os.environ.get('MUJOCO_GL')} — {hint}"
-             "--no-video skips them")
-      log(msg)
-      main_res.summary["notes"].append(msg)
+    videos: list[str] = []
+    if cfg.video and main_res.qpos is not None:
+      t0 = time.time()
+      try:
+        videos = make_videos(main_res, cfg, stage / "videos")
+        log(f"{len(videos)} videos in {time.time() - t0:.1f} s")
+      except Exception as e:  # a missing GL backend must not cost the numbers: report it and write the rest
+        hint = ("" if any(k in str(e) for k in ("OpenGL", "imageio-ffmpeg", "no renderer"))  # they say what to do
+                else "for videos install libosmesa6 or use MUJOCO_GL=egl on a GPU; ")
+        msg = (f"videos failed ({type(e).__name__}: {e}); MUJOCO_GL={os.environ.get('MUJOCO_GL')} — {hint}"
+               "--no-video skips them")
+        log(msg)
+        main_res.summary["notes"].append(msg)
 
-  report = {
-      **main_res.summary,
-      "seeds": {"runs": [r.summary for r in results[1:]], "aggregate": agg},
-      "fixed_sigma_run": None if fs is None else {**fs[0].summary, "figures": fs[2]},
-      "figures": figs, "videos": videos,
-      "eval_config": configs.to_dict(cfg), "command": "doi eval " + " ".join(shlex.quote(a) for a in argv),
-  }
-  write_json(out_dir / "eval.json", json_clean(report))
+    report = {
+        **main_res.summary,
+        "seeds": {"runs": [r.summary for r in results[1:]], "aggregate": agg},
+        "fixed_sigma_run": None if fs is None else {**fs[0].summary, "figures": fs[2]},
+        "figures": figs, "videos": videos,
+        "eval_config": configs.to_dict(cfg), "command": "doi eval " + " ".join(shlex.quote(a) for a in argv),
+    }
+    report = json_clean(report)
+    for name in ("figures", "videos"):
+      if (stage / name).is_dir():
+        _replace_folder(stage / name, out_dir / name)
+  finally:
+    shutil.rmtree(stage, ignore_errors=True)
+  write_json(out_dir / "eval.json", report)
   write_report(out_dir / "report.md", main_res, agg, figs, videos, argv, fs)
   n_figs = len(figs) + (len(fs[2]) if fs else 0)
   log(f"wrote {out_dir / 'eval.json'}, {n_figs} figures, {len(videos)} videos, {out_dir / 'report.md'}")
