@@ -34,7 +34,7 @@ Python:   from doi_jax import collect, fit, load_run, make_inference_fn   (see `
 """
 
 
-def _import_mjx_quietly() -> None:
+def import_mjx_quietly() -> None:
   """mujoco.mjx prints "Failed to import warp" (twice) on import where its optional GPU backend is absent, which is
   every install of this project; the simulator does not use that backend."""
   import contextlib
@@ -60,8 +60,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"doi: error: unknown command {cmd!r}; choose from {', '.join(COMMANDS)}", file=sys.stderr)
     return 2
   try:
-    if cmd in ("collect", "eval") and not any(a in ("-h", "--help") for a in rest):
-      _import_mjx_quietly()
+    if cmd == "collect" and not any(a in ("-h", "--help") for a in rest):
+      import_mjx_quietly()  # `doi eval` does it once it has chosen MuJoCo's OpenGL backend
     module = importlib.import_module(COMMANDS[cmd][0])
     return int(module.main(rest) or 0)
   except UserError as e:

@@ -7,7 +7,10 @@ from __future__ import annotations
 # MUJOCO_GL: tests/conftest.py picks a working backend (or disabled) before anything imports mujoco.
 import dataclasses
 import json
+import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -197,6 +200,26 @@ def test_eval_without_simulator_writes_offline_metrics_and_figures(synthetic_run
   after = {p.relative_to(synthetic_run): p.read_bytes() for p in synthetic_run.rglob("*")
            if p.is_file() and p.parts[-2] in ("figures", synthetic_run.name) and p.suffix in (".png", ".json", ".md")}
   assert after == before
+
+
+def test_doi_eval_chooses_the_opengl_backend_before_mujoco_is_imported(synthetic_run, tmp_path):
+  """MuJoCo reads MUJOCO_GL once, at import: `doi eval` from a shell without it must choose one before anything
+  (the command line's own imports included) imports mujoco, or videos fail for want of a display."""
+  probe = (
+      "import sys\n"
+      "from doi_jax.evaluation import command\n"
+      "choose = command._set_gl_backend\n"
+      "def checked():\n"
+      "  assert 'mujoco' not in sys.modules, 'mujoco was imported before MUJOCO_GL was chosen'\n"
+      "  choose()\n"
+      "command._set_gl_backend = checked\n"
+      "from doi_jax.cli import main\n"
+      f"sys.exit(main(['eval', '--run', {str(synthetic_run)!r}, '--out', {str(tmp_path / 'ev')!r}, "
+      "'--bootstrap', '20']))\n")
+  env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+  r = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, timeout=600)
+  assert r.returncode == 0, r.stderr[-3000:]
+  assert (tmp_path / "ev" / "eval.json").is_file()
 
 
 def test_eval_bad_input_is_a_user_error(tmp_path, capsys):

@@ -156,6 +156,8 @@ def main(argv: list[str] | None = None) -> int:
   run = check_run_dir(cfg.run)
   out_dir = Path(cfg.out) if cfg.out else run
   _set_gl_backend()
+  from doi_jax.cli import import_mjx_quietly
+  import_mjx_quietly()
   data_dir = data_dir_of(cfg.data, read_config(run))
   seed_runs = resolve_seed_runs(run, cfg.seeds)
   for s in seed_runs:
