@@ -1,4 +1,4 @@
-# make test | make collect | make train | make eval   (CONFIG=default|paper)
+# make test | make collect | make train | make eval   (CONFIG=default|paper; ARGS='--no-video' etc. are added to the doi command)
 # make venv [CUDA=12] [VENV=path]   the virtual environment: requirements.lock's exact pins, then this project
 # make lock                          rewrite requirements.lock from the venv (run on Python 3.11)
 # docs/INSTALL.md says what each step installs and how long it takes.
@@ -11,6 +11,7 @@ CONFIG ?= default
 EPSILON ?= 0 1 2 4
 DATA   ?= data/$(CONFIG)
 RUN    ?= runs/$(CONFIG)
+ARGS   ?=
 # One stamp per flavour: `make venv CUDA=12` on a CPU venv adds the CUDA wheels instead of finding it up to date.
 STAMP  := $(VENV)/.installed$(if $(CUDA),-cuda$(CUDA))
 
@@ -43,13 +44,13 @@ test: venv
 	JAX_PLATFORMS=cpu $(PY) -m pytest -q -rs -n 2 tests
 
 collect: venv
-	$(DOI) collect --config $(CONFIG) --out $(DATA)
+	$(DOI) collect --config $(CONFIG) --out $(DATA) $(ARGS)
 
 train: venv
-	$(DOI) train --data $(DATA) --config $(CONFIG) --out $(RUN) --epsilon $(EPSILON)
+	$(DOI) train --data $(DATA) --config $(CONFIG) --out $(RUN) --epsilon $(EPSILON) $(ARGS)
 
 eval: venv
-	$(DOI) eval --run $(RUN) --data $(DATA)
+	$(DOI) eval --run $(RUN) --data $(DATA) $(ARGS)
 
 clean:
 	rm -rf $(VENV) *.egg-info
