@@ -4,22 +4,47 @@ Needs an OpenGL backend, named by MUJOCO_GL before mujoco is first imported: osm
 libosmesa6), egl on a GPU machine (or with Mesa's EGL). `doi_jax.video.choose_gl_backend` finds one that works; with
 MUJOCO_GL=disabled (or none set and none found) mujoco still simulates, and `model_frames` raises an error that says
 what to install.
+
+OSMesa draws in software, several times slower than a GPU: there `model_frames` renders without multisampling and
+floor reflections and with a 1024-px shadow map (0.21 → 0.09 s per 320×240 Solo12 frame on one CPU core; the
+shadows, which show the feet's contacts, stay). `DOI_RENDER_QUALITY=full` keeps the model's own settings.
 """
 
 from __future__ import annotations
 
+import copy
 import os
 
 import mujoco
 import numpy as np
 
 
+def software_rendering() -> bool:
+  """True where frames are drawn in software (MUJOCO_GL=osmesa) and `DOI_RENDER_QUALITY` is not `full`."""
+  return (os.environ.get("MUJOCO_GL", "").lower() == "osmesa"
+          and os.environ.get("DOI_RENDER_QUALITY", "").lower() != "full")
+
+
+def fast_settings(mj_model: mujoco.MjModel) -> mujoco.MjModel:
+  """A copy of `mj_model` that software OpenGL draws about twice as fast: no multisampling, no reflections, a
+  1024-px shadow map."""
+  m = copy.copy(mj_model)
+  m.vis.quality.offsamples = 0
+  m.vis.quality.shadowsize = min(int(m.vis.quality.shadowsize), 1024)
+  m.mat_reflectance[:] = 0.0
+  return m
+
+
 def model_frames(mj_model: mujoco.MjModel, qpos: np.ndarray, height: int = 240, width: int = 320,
-                 camera: str | int | None = "track") -> np.ndarray:
-  """uint8[T, H, W, 3] frames of the poses qpos [T, nq], each after mj_forward, seen from `camera`."""
+                 camera: str | int | None = "track", fast: bool | None = None) -> np.ndarray:
+  """uint8[T, H, W, 3] frames of the poses qpos [T, nq], each after mj_forward, seen from `camera`.
+
+  fast: draw with `fast_settings` (None: where `software_rendering()`)."""
   qpos = np.asarray(qpos, np.float64)
   if qpos.ndim != 2 or qpos.shape[1] != mj_model.nq:
     raise ValueError(f"render_frames: qpos must be [T, {mj_model.nq}], got shape {qpos.shape}")
+  if software_rendering() if fast is None else fast:
+    mj_model = fast_settings(mj_model)
   data = mujoco.MjData(mj_model)
   frames = np.empty((qpos.shape[0], height, width, 3), np.uint8)
   try:

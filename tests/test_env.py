@@ -278,3 +278,34 @@ def test_render_frames_shape(stand):
   frames = render_frames(qpos, height=48, width=64, obstacle_height=0.6)
   assert frames.shape == (2, 48, 64, 3) and frames.dtype == np.uint8
   assert frames.std() > 0  # not a blank image
+
+
+def test_software_rendering_switches_to_the_fast_settings_on_a_copy(monkeypatch):
+  from envs import rendering
+  monkeypatch.setenv("MUJOCO_GL", "osmesa")
+  monkeypatch.delenv("DOI_RENDER_QUALITY", raising=False)
+  assert rendering.software_rendering()
+  monkeypatch.setenv("DOI_RENDER_QUALITY", "full")
+  assert not rendering.software_rendering()
+  monkeypatch.setenv("MUJOCO_GL", "egl")
+  monkeypatch.delenv("DOI_RENDER_QUALITY")
+  assert not rendering.software_rendering()
+  from envs.solo12 import build_mj_model
+  m = build_mj_model()
+  before = (m.vis.quality.offsamples, m.vis.quality.shadowsize, m.mat_reflectance.copy())
+  f = rendering.fast_settings(m)
+  assert f.vis.quality.offsamples == 0 and f.vis.quality.shadowsize <= 1024 and not f.mat_reflectance.any()
+  assert (m.vis.quality.offsamples, m.vis.quality.shadowsize) == before[:2]
+  np.testing.assert_array_equal(m.mat_reflectance, before[2])  # the caller's model is not touched
+
+
+@pytest.mark.render  # skipped without an OpenGL backend (tests/conftest.py says what to install)
+def test_fast_and_full_frames_both_draw_the_robot():
+  from envs import rendering
+  from envs.solo12 import build_mj_model
+  m = build_mj_model()
+  q = np.tile(m.qpos0, (1, 1))
+  full, fast = (rendering.model_frames(m, q, 48, 64, fast=v) for v in (False, True))
+  assert full.shape == fast.shape == (1, 48, 64, 3) and full.std() > 0 and fast.std() > 0
+  assert np.abs(full.astype(int) - fast.astype(int)).mean() < 20  # the same scene, drawn more cheaply
+  assert not np.array_equal(full, fast)
