@@ -159,6 +159,12 @@ def test_early_failures_write_nothing_and_a_folder_without_checkpoint_is_fresh(d
   assert rec["expert"]["share"] == 0.5 and rec["expert"]["path"] is None
   assert "--expert-share 0.5" in train_command(share_run, rec)
 
+  # A run folder written before the data were fingerprinted (no dataset.fingerprint, no `expert`) still resumes.
+  rec = json.loads((run / "config.json").read_text())
+  del rec["dataset"]["fingerprint"], rec["expert"]
+  (run / "config.json").write_text(json.dumps(rec))
+  assert train.check_run_dir(run, train.run_record(cfg, off, name, str(data_dir), ex)) is True
+
 
 # ------------------------------------------------------------------ 3. accepted though meaningless
 @pytest.mark.parametrize("field, value, message", [
