@@ -386,7 +386,8 @@ def write_report(path: Path, main: RunResult, agg: dict, figs: dict[str, str], v
   sw = s["sweep"]
   L = [f"# Evaluation of `{s['run']}`", ""]
   L.append(f"- sweep: {', '.join(sw['labels'])}; {s['num_skills']} skills; {s['offline']['num_rows']} offline "
-           f"transitions; dataset env " + (f"`{s['env']}`" if s.get("env") else "not recorded") + (f"; data `{s['data']}`" if s.get("data") else ""))
+           f"transitions; dataset env " + (f"`{s['env']}`" if s.get("env") else "not recorded")
+           + (f"; data `{s['data']}`" if s.get("data") else ""))
   if s["online"]:
     L.append(f"- Monte Carlo in MJX: {s['online']['episodes']} episodes × {s['episode_length']} steps per policy "
              f"(every sweep entry × skill, and the SMODICE expert), γ = {s['gamma']} for ψ_z, env settings "
