@@ -91,3 +91,40 @@ def test_expert_reward_gap_sets_the_scale_of_the_expert_reward(tmp_path):
   tr0 = Trainer(off_cfg, off.obs_dim, off.act_dim, len(off.projection), off.num_rows, mesh)
   logit = np.asarray(tr0.expert_reward(es, data))
   np.testing.assert_allclose(r_e, kappa * logit, rtol=1e-5)
+
+
+def _sticky_expert(tmp_path, **precompute):
+  """π_E of the `default` pre-compute (3000 BC steps) on the sticky-start toy: (mean |vx − 1| over the second half of
+  32 episodes from rest, η_E's share on the expert's rows)."""
+  import jax.numpy as jnp
+  from doi_jax.dataset import load_pair
+  from doi_jax.doi.config import DEFAULT
+  from doi_jax.doi.networks import tanh_gaussian_sample
+  from doi_jax.doi.trainer import Normalizer, Trainer, make_mesh, put_data
+  from doi_jax.synthetic import STICKY_LENGTH, sticky_rollout, write_sticky_start
+  off, ex = load_pair(write_sticky_start(tmp_path / "toy", seed=0))
+  cfg = dataclasses.replace(DEFAULT, seed=0, expert_policy_steps=3000, **precompute)
+  mesh = make_mesh(1)
+  norm = Normalizer.fit(off.observations)
+  data = put_data(off, ex, off.projection, norm, mesh)
+  tr = Trainer(cfg, off.obs_dim, off.act_dim, len(off.projection), off.num_rows, mesh)
+  es, _, log_eta = jax.jit(tr.precompute)(jax.random.PRNGKey(0), data)
+  w = np.exp(np.asarray(log_eta, np.float64))
+  expert_share = w[np.asarray(off.infos["is_expert"])].sum() / w.sum()
+
+  def act(obs, t):
+    m, s = tr.policy_net.apply(es.policy.params, jnp.asarray(norm(obs), jnp.float32), jnp.ones((len(obs), 1)))
+    return tanh_gaussian_sample(m, s, None)
+  return float(sticky_rollout(act)[STICKY_LENGTH // 2:].mean()), float(expert_share)
+
+
+def test_a_wider_expert_reward_gap_makes_the_smodice_expert_leave_the_shared_start(tmp_path):
+  # The toy (doi_jax.synthetic.write_sticky_start): every episode starts at a sticky rest state shared by all
+  # behaviours; 5 % of D_O is the expert. SMODICE's recipe (λ_gp 10, R_E = logit) gives a deterministic π_E that
+  # never leaves the start; R_E scaled so that the expert's states beat the starts by 8 nats walks to the target.
+  # Measured (seed 0): |vx − 1| 1.00 and 0.15; η_E on the expert rows 23 % and 58 %.
+  stands, share_smodice = _sticky_expert(tmp_path / "smodice")
+  walks, share_gap = _sticky_expert(tmp_path / "gap8", expert_reward_gap=8.0)
+  assert stands > 0.8, stands
+  assert walks < 0.35, walks
+  assert share_gap > share_smodice

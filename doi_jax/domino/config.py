@@ -106,10 +106,10 @@ class CollectConfig:
   domino: DominoConfig = DominoConfig()
   """Trainer hyper-parameters (with `domino_checkpoints`, only the network shapes and checkpoint_iters are used)."""
   domino_checkpoints: str = ""
-  """Draw the episodes from a finished DOMINO training folder instead of training one: the name of a set shipped
-  with the package (under doi_jax/checkpoints/) or the path of the `training/` folder of an earlier `doi collect`
-  (policies/<iteration>/, done.json), e.g. to re-collect a dataset of another size or seed in seconds. '' trains
-  DOMINO here."""
+  """Draw the episodes from a finished DOMINO training folder instead of training one: the path of the `training/`
+  folder of an earlier `doi collect` (policies/<iteration>/, done.json), e.g. to re-collect a dataset of another
+  size or seed in seconds, or the name of a set under doi_jax/checkpoints/ where the package has one (a wrong name
+  lists those present). '' trains DOMINO here."""
   offline_episodes: int = 4000
   """Rows of offline.hdf5 = offline_episodes × episode_length (1/160 of them expert rows)."""
   expert_episodes: int = 4000
