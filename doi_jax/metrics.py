@@ -102,6 +102,13 @@ def pairwise_l1_per_epsilon(eta) -> np.ndarray:
   return np.array([mean_pairwise_l1(e) for e in eta])
 
 
+def ess_share(w) -> np.ndarray:
+  """Effective sample size (Σw)² / Σw² of weights w [..., N] over the last axis, as a share of N: 1 for uniform
+  weights, 1/N when one row holds all the weight."""
+  w = np.asarray(w, np.float64)
+  return np.sum(w, axis=-1) ** 2 / np.maximum(np.sum(w * w, axis=-1), 1e-300) / w.shape[-1]
+
+
 def quantiles(x, qs: Sequence[float] = (0.05, 0.25, 0.5, 0.75, 0.95)) -> dict[str, float]:
   """Summary of a distribution: mean, std, min, max and the given quantiles (keys `q05`, `q50`, …)."""
   x = np.asarray(x, np.float64).ravel()

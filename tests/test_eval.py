@@ -175,11 +175,19 @@ def test_eval_without_simulator_writes_offline_metrics_and_figures(synthetic_run
   c = ev["offline"]["expert_pi_ceiling"]  # the synthetic expert drives to its own velocity: above its row share
   assert c["k"] == evaluate.PI_CEILING_K and 0.1 < c["share"] <= 1.0
   np.testing.assert_allclose(c["expert_rows_eta_share"], is_exp["expert_share"][1], rtol=1e-6)
+  ratios = np.load(synthetic_run / "ratios.npz")
+  w = ratios["eta"][1, 0]
+  assert ev["offline"]["ess_share"][1][0] == pytest.approx(w.sum() ** 2 / (w * w).sum() / w.size, rel=1e-6)
+  assert 0 < ev["offline"]["eta_expert_ess_share"] <= 1
+  pre = json.loads((synthetic_run / "precompute.json").read_text())
+  assert ev["precompute"]["expert_reward/kappa"] == pre["expert_reward/kappa"]["last"] == 1.0
+  assert ev["precompute"]["expert_ratio/ess_share"] == pytest.approx(ev["offline"]["eta_expert_ess_share"], rel=1e-4)
   assert ev["seeds"]["aggregate"]["l1_pairwise"]["n"] == 2
   for key in ("fig2a", "fig2b", "fig4a", "fig4b"):
     assert (synthetic_run / "figures" / ev["figures"][key]).stat().st_size > 1000
   report = (synthetic_run / "report.md").read_text()
   assert "a perfect state classifier on Π(s) would put" in report
+  assert "Pre-compute: R_E = κ · logit with κ = 1;" in report and "Effective sample size (Σw)²/Σw²" in report
   assert "No simulation" in report and "doi train --data" in report and "doi eval --run" in report
   for f in ev["figures"].values():
     assert f"figures/{f}" in report

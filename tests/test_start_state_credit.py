@@ -87,10 +87,19 @@ def test_expert_reward_gap_sets_the_scale_of_the_expert_reward(tmp_path):
   kappa = float(np.asarray(metrics["expert_reward/kappa"])[-1])
   starts = np.asarray(data.init_idx)
   assert kappa * r_expert - r_e[starts].mean() == pytest.approx(6.0, rel=1e-4)
+  assert float(np.asarray(metrics["expert_reward/start_gap"])[-1]) == pytest.approx(6.0, rel=1e-4)
   off_cfg = dataclasses.replace(cfg, expert_reward_gap=0.0)
   tr0 = Trainer(off_cfg, off.obs_dim, off.act_dim, len(off.projection), off.num_rows, mesh)
   logit = np.asarray(tr0.expert_reward(es, data))
   np.testing.assert_allclose(r_e, kappa * logit, rtol=1e-5)
+  # A cap below the κ the gap asks for binds, and the start gap reached shrinks with it.
+  cap = kappa / 3
+  capped = Trainer(dataclasses.replace(cfg, expert_reward_scale_max=cap), off.obs_dim, off.act_dim,
+                   len(off.projection), off.num_rows, mesh)
+  r_c, k_c, gap_c = capped.expert_reward_kappa_gap(es, data)
+  assert float(k_c) == pytest.approx(cap, rel=1e-5)
+  assert float(gap_c) == pytest.approx(2.0, rel=1e-3)
+  np.testing.assert_allclose(np.asarray(r_c), cap * logit, rtol=1e-5)
 
 
 def _sticky_expert(tmp_path, **precompute):

@@ -71,7 +71,12 @@ class DOIConfig:
   this many nats (κ = gap / (E_{D_E}[logit] − E_{s0}[logit]), logged as expert_reward/kappa); replaces
   expert_reward_scale. Every episode of D_O starts from a rest state that all behaviours share; at the KL optimum the
   expert's policy leaves it with a probability that rises with this gap (0.4 / 7 / 80 / 97 % for 1 / 4 / 8 / 10
-  nats on a two-state model with 250-step episodes and 13 % walking episodes, docs/why_policies_walk.md). 0 = off."""
+  nats on a two-state model with 250-step episodes and 13 % walking episodes, docs/why_policies_walk.md). 0 = off.
+  The gap reached is logged as expert_reward/start_gap (also with the option off)."""
+  expert_reward_scale_max: float = 8.0
+  """Largest κ that expert_reward_gap may set. Where the classifier barely tells the expert's states from the
+  episode starts (an expert that stands, as in a short DOMINO run), g / δ explodes (κ = 265 on `make collect`'s
+  data) and η_E collapses onto a single row; the cap keeps R_E = κ · logit within what the classifier resolves."""
   gp_warmup: float = 0.1
   """Share of classifier_steps over which λ_gp ramps up from 0 (lets BCE fix the logit's sign first)."""
   disdain_members: int = 8
@@ -146,7 +151,7 @@ class DOIConfig:
     for f in dataclasses.fields(self):
       if f.name.endswith("_lr"):
         finite(f.name, 0.0, strict=True)
-    for name in ("expert_reward_scale", "log_ratio_clip", "mu_clip"):
+    for name in ("expert_reward_scale", "expert_reward_scale_max", "log_ratio_clip", "mu_clip"):
       finite(name, 0.0, strict=True)
     for name in ("gp_weight", "disdain_scale", "disc_reward_scale", "expert_reward_gap"):
       finite(name, 0.0, strict=False)

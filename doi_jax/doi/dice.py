@@ -45,6 +45,13 @@ def log_ratios(e: jax.Array, clip: float, mask: jax.Array | None = None,
   return jnp.clip(e - log_norm[..., None], -clip, clip)
 
 
+def effective_sample_share(log_w: jax.Array) -> jax.Array:
+  """(Σw)² / (N Σw²) of weights w = exp(log_w) [N]: 1 for uniform weights, 1/N for all weight on one row (how much
+  of the data a weighted fit really trains on)."""
+  n = log_w.shape[-1]
+  return jnp.exp(2.0 * jax.nn.logsumexp(log_w, axis=-1) - jax.nn.logsumexp(2.0 * log_w, axis=-1) - jnp.log(n))
+
+
 def dual_loss(params, apply: Callable, batch: dict, gamma: float):
   """The KL dual summed over skills (each skill's gradient is its own dual's).
 

@@ -237,23 +237,30 @@ class Trainer:
 
   def expert_reward_and_kappa(self, es: ExpertState, data: Data) -> tuple[jax.Array, jax.Array]:
     """(R_E [N], κ []) from one pass of the classifier over D_O."""
+    r_e, kappa, _ = self.expert_reward_kappa_gap(es, data)
+    return r_e, kappa
+
+  def expert_reward_kappa_gap(self, es: ExpertState, data: Data) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """(R_E [N], κ [], start gap []): the start gap is E_{D_E}[R_E] − E_{s0 ∈ D_O}[R_E], how many nats a step on
+    the expert's states is worth over a step at the episode starts (the quantity `expert_reward_gap` sets)."""
     logit = self.over_dataset(lambda i: self.classifier_net.apply(es.classifier.params, data.proj[i]),
                               self.num_rows)
-    kappa = self.expert_reward_kappa(es, data, logit)
-    return kappa * logit, kappa
+    delta = jnp.mean(self.classifier_net.apply(es.classifier.params, data.expert_proj)) - jnp.mean(logit[data.init_idx])
+    kappa = self.expert_reward_kappa(delta)
+    return kappa * logit, kappa, kappa * delta
 
-  def expert_reward_kappa(self, es: ExpertState, data: Data, logit: jax.Array) -> jax.Array:
-    """κ of R_E = κ · logit. With expert_reward_gap = g > 0: κ = g / (E_{D_E}[logit] − E_{s0 ∈ D_O}[logit]),
-    so that the expert's states are worth g nats more per step than the episode starts (docs/why_policies_walk.md:
-    at a start state shared by every behaviour, the KL-regularised optimum leaves it with a probability that
-    grows with this gap, and a deterministic policy walks off only for g ≳ 8). Falls back to expert_reward_scale
-    when the expert does not score above the starts. logit: [N] over D_O."""
+  def expert_reward_kappa(self, delta: jax.Array) -> jax.Array:
+    """κ of R_E = κ · logit, for δ = E_{D_E}[logit] − E_{s0 ∈ D_O}[logit]. With expert_reward_gap = g > 0:
+    κ = min(g / δ, expert_reward_scale_max), so that the expert's states are worth g nats more per step than the
+    episode starts (docs/why_policies_walk.md: at a start state shared by every behaviour, the KL-regularised
+    optimum leaves it with a probability that grows with this gap, and a deterministic policy walks off only for
+    g ≳ 8). The cap keeps a classifier that barely tells the expert from the starts (δ ≈ 0) from blowing R_E up;
+    expert_reward_scale is used when the expert does not score above the starts at all."""
     cfg = self.cfg
     if cfg.expert_reward_gap <= 0:
       return jnp.asarray(cfg.expert_reward_scale, jnp.float32)
-    expert = jnp.mean(self.classifier_net.apply(es.classifier.params, data.expert_proj))
-    gap = expert - jnp.mean(logit[data.init_idx])
-    return jnp.where(gap > 1e-3, cfg.expert_reward_gap / jnp.maximum(gap, 1e-3), cfg.expert_reward_scale)
+    kappa = jnp.minimum(cfg.expert_reward_gap / jnp.maximum(delta, 1e-3), cfg.expert_reward_scale_max)
+    return jnp.where(delta > 1e-3, kappa, cfg.expert_reward_scale)
 
   def expert_log_ratios(self, es: ExpertState, data: Data) -> jax.Array:
     """log η_E [N], normalised over D_O."""
@@ -283,7 +290,7 @@ class Trainer:
     cls, m_cls = self._scan_log(self.steps["classifier"], es.classifier, cls_batch, k1,
                                 cfg.classifier_steps, with_index=True)
     es = es.replace(classifier=cls)
-    r_e, r_e_kappa = self.expert_reward_and_kappa(es, data)
+    r_e, r_e_kappa, r_e_gap = self.expert_reward_kappa_gap(es, data)
     val, m_val = self._scan_log(self.steps["expert_value"], es.value,
                                 lambda k: self.value_batch(data, k, lambda i: r_e[i][None]), k2,
                                 cfg.expert_value_steps)
@@ -297,6 +304,8 @@ class Trainer:
     es = es.replace(policy=pol)
     metrics = {"classifier/loss": m_cls["loss"], "classifier/accuracy": m_cls["accuracy"],
                "expert_reward/kappa": jnp.broadcast_to(r_e_kappa, m_cls["loss"].shape),
+               "expert_reward/start_gap": jnp.broadcast_to(r_e_gap, m_cls["loss"].shape),
+               "expert_ratio/ess_share": jnp.broadcast_to(dice.effective_sample_share(log_eta_e), m_cls["loss"].shape),
                "expert_value/loss": m_val["loss"], "expert_policy/loss": m_pol["loss"]}
     return es, metrics, log_eta_e
 

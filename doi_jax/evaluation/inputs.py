@@ -106,6 +106,25 @@ def read_training_log(run: Path) -> list[dict]:
   return out
 
 
+PRECOMPUTE_KEYS = ("classifier/accuracy", "expert_reward/kappa", "expert_reward/start_gap", "expert_ratio/ess_share")
+
+
+def read_precompute(run: Path) -> dict[str, float]:
+  """The pre-compute's final values from RUN/precompute.json (classifier accuracy, κ of R_E, the start gap of R_E in
+  nats, η_E's effective sample share): {key: value} for those it holds ({} for a run without the file)."""
+  path = run / "precompute.json"
+  try:
+    rec = json.loads(path.read_text())
+  except (OSError, json.JSONDecodeError):
+    return {}
+  out = {}
+  for k in PRECOMPUTE_KEYS:
+    v = rec.get(k)
+    if isinstance(v, dict) and isinstance(v.get("last"), (int, float)):
+      out[k] = float(v["last_10pct_mean"] if k == "classifier/accuracy" else v["last"])
+  return out
+
+
 def train_command(run: Path, config: dict) -> str | None:
   """The `doi train` command that reproduces RUN: its named config plus every field that differs from it."""
   if not isinstance(config.get("config"), dict):

@@ -247,8 +247,27 @@ def report_sections(s: dict, agg: dict, figs: dict[str, str]) -> list[str]:
   for e, lab in enumerate(labels):
     l1s = f"{l1['mean'][e]:.3f}" + (f" ± {l1['std'][e]:.3f}" if l1["n"] > 1 else "")
     L.append(f"| {lab} | {l1s} | " + " | ".join(f"{q['q50']:.3g}" for q in s["offline"]["eta_per_skill"][e]) + " |")
-  q = s["offline"]["eta_expert"]
-  L.append(f"\nExpert ratios η_E: median {q['q50']:.3g}, 5–95% [{q['q05']:.3g}, {q['q95']:.3g}], max {q['max']:.3g}.")
+  q, off = s["offline"]["eta_expert"], s["offline"]
+  line = f"\nExpert ratios η_E: median {q['q50']:.3g}, 5–95% [{q['q05']:.3g}, {q['q95']:.3g}], max {q['max']:.3g}"
+  if "eta_expert_ess_share" in off:
+    line += f"; effective sample size {_share(off['eta_expert_ess_share'])} of the rows"
+  L.append(line + ".")
+  pre = s.get("precompute") or {}
+  if "expert_reward/kappa" in pre:
+    parts = [f"R_E = κ · logit with κ = {pre['expert_reward/kappa']:.3g}"]
+    if "expert_reward/start_gap" in pre:
+      parts.append(f"the expert's states are worth {pre['expert_reward/start_gap']:.2f} nats per step more than the "
+                   "episode starts (the start gap; docs/why_policies_walk.md: a deterministic π_E leaves a start that "
+                   "every behaviour shares only from about 8)")
+    if "classifier/accuracy" in pre:
+      parts.append(f"classifier accuracy {pre['classifier/accuracy']:.1%}")
+    L.append("\nPre-compute: " + "; ".join(parts) + ".")
+  if "ess_share" in off:
+    L += ["", "Effective sample size (Σw)²/Σw² of each skill's η_z as a share of the rows (what its weighted BC "
+          "trains on):", "", "| entry | " + " | ".join(f"skill {z}" for z in range(z_count)) + " |",
+          "|---|" + "---|" * z_count]
+    for e, lab in enumerate(labels):
+      L.append(f"| {lab} | " + " | ".join(_share(v) for v in off["ess_share"][e]) + " |")
   for bs in s["offline"].get("behaviour_share") or []:
     key = bs["by"].split("/")[1]
     L += ["", f"Share of each skill's ratio mass on the data's rows by {bs['by']} (each row sums to 1; which part "
@@ -373,6 +392,11 @@ def report_sections(s: dict, agg: dict, figs: dict[str, str]) -> list[str]:
   else:
     L += ["", "metrics.jsonl has no σ(μ)/φ records: no Fig. 4."]
   return L
+
+
+def _share(x: float) -> str:
+  """A share as a percentage with enough digits to tell tiny ones apart (0.003 % is not 0 %)."""
+  return f"{100 * x:.3g} %"
 
 
 def _count(n: int, noun: str) -> str:

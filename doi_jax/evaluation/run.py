@@ -15,8 +15,8 @@ import numpy as np
 from doi_jax.errors import UserError
 from doi_jax.evaluation import behaviour as B
 from doi_jax.evaluation.inputs import (LOCOMOTION_ENV, OBSTACLE_ENV, check_run_dir, env_settings, load_ratios, log,
-                                       read_config, read_training_log, reference_returns, simulated_envs, sweep_of,
-                                       train_command)
+                                       read_config, read_precompute, read_training_log, reference_returns,
+                                       simulated_envs, sweep_of, train_command)
 from doi_jax.evaluation.rollouts import make_env, make_rollout, policy_table
 from doi_jax.evaluation.summaries import data_expert_return, offline_metrics, summarise_obstacle, summarise_online
 
@@ -63,6 +63,7 @@ def evaluate_run(run: Path, cfg: EvalConfig, data_dir: Path | None) -> RunResult
       "run": str(run), "data": None if data_dir is None else str(data_dir), "epsilon": sweep["epsilon"],
       "sweep": sweep, "num_skills": int(z_count), "train_command": train_command(run, config),
       "offline": offline_metrics(ratios, offline, expert_states), "online": None, "obstacle": None, "notes": [],
+      "precompute": read_precompute(run),
   }
   if data_dir is None:
     summary["notes"].append("no dataset folder (neither --data nor a readable RUN/config.json `data`): no data "

@@ -19,7 +19,8 @@ PI_CEILING_K = 64  # neighbours of the k-NN Π ceiling in eval.json
 
 
 def offline_metrics(ratios: dict[str, np.ndarray], offline=None, expert_data=None) -> dict:
-  """η summaries per (ε, skill), the expert's, the pairwise ℓ1 per ε, and (when the data labels its behaviours in
+  """η summaries per (ε, skill), the expert's, the pairwise ℓ1 per ε, each η's effective sample size as a share of
+  the rows (what its weighted BC really trains on), and (when the data labels its behaviours in
   infos/skill) the share of each skill's ratio mass on each data behaviour. With `expert_data` (D_E's states) and
   infos/is_expert, also the Π ceiling of η_E's share on the expert rows (doi_jax/doi/diagnostics.py)."""
   eta, eps = ratios["eta"], ratios["epsilon"]
@@ -29,6 +30,8 @@ def offline_metrics(ratios: dict[str, np.ndarray], offline=None, expert_data=Non
       "l1_pairwise": metrics.pairwise_l1_per_epsilon(eta).tolist(),
       "eta_per_skill": [[metrics.quantiles(eta[e, z]) for z in range(eta.shape[1])] for e in range(eta.shape[0])],
       "eta_expert": metrics.quantiles(ratios["eta_expert"]),
+      "ess_share": metrics.ess_share(eta).tolist(),
+      "eta_expert_ess_share": float(metrics.ess_share(ratios["eta_expert"])),
       "behaviour_share": None,
   }
   if offline is not None and offline.num_rows == eta.shape[2]:
