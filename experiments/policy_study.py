@@ -43,6 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from doi_jax.errors import UserError  # noqa: E402
 from doi_jax.fileio import write_json  # noqa: E402
+from doi_jax.metrics import ess_share  # noqa: E402
 
 DEFAULT_VARIANTS = ("eta", "eta_gp0", "eta_late", "expert_rows", "last_checkpoint", "uniform",
                     "expert_rows+noprev")
@@ -91,7 +92,7 @@ def rest_rows(obs: np.ndarray, t: np.ndarray, quantile: float = 0.95) -> np.ndar
 def weight_report(w: np.ndarray, ckpt: np.ndarray | None, t: np.ndarray, at_rest: np.ndarray | None = None) -> dict:
   """ESS share and the weight share of each checkpoint on all rows, t = 0, t < 10 and rows at the rest state."""
   w = np.asarray(w, np.float64)
-  out = {"ess_share": float(w.sum() ** 2 / (w * w).sum() / w.size)}
+  out = {"ess_share": float(ess_share(w))}
   if at_rest is not None:
     out["rest_rows_share"] = float(at_rest.mean())
   if ckpt is not None:

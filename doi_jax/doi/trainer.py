@@ -233,15 +233,10 @@ class Trainer:
   def expert_reward(self, es: ExpertState, data: Data) -> jax.Array:
     """R_E(s) = κ · classifier logit of Π(s): [N]. κ = expert_reward_scale (1 in SMODICE), or with
     expert_reward_gap > 0 the κ of `expert_reward_kappa`."""
-    return self.expert_reward_and_kappa(es, data)[0]
-
-  def expert_reward_and_kappa(self, es: ExpertState, data: Data) -> tuple[jax.Array, jax.Array]:
-    """(R_E [N], κ []) from one pass of the classifier over D_O."""
-    r_e, kappa, _ = self.expert_reward_kappa_gap(es, data)
-    return r_e, kappa
+    return self.expert_reward_kappa_gap(es, data)[0]
 
   def expert_reward_kappa_gap(self, es: ExpertState, data: Data) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """(R_E [N], κ [], start gap []): the start gap is E_{D_E}[R_E] − E_{s0 ∈ D_O}[R_E], how many nats a step on
+    """(R_E [N], κ [], start gap []) from one pass of the classifier over D_O. The start gap is E_{D_E}[R_E] − E_{s0 ∈ D_O}[R_E], how many nats a step on
     the expert's states is worth over a step at the episode starts (the quantity `expert_reward_gap` sets)."""
     logit = self.over_dataset(lambda i: self.classifier_net.apply(es.classifier.params, data.proj[i]),
                               self.num_rows)

@@ -110,8 +110,9 @@ PRECOMPUTE_KEYS = ("classifier/accuracy", "expert_reward/kappa", "expert_reward/
 
 
 def read_precompute(run: Path) -> dict[str, float]:
-  """The pre-compute's final values from RUN/precompute.json (classifier accuracy, κ of R_E, the start gap of R_E in
-  nats, η_E's effective sample share): {key: value} for those it holds ({} for a run without the file)."""
+  """The pre-compute's results from RUN/precompute.json: κ of R_E, the start gap of R_E in nats and η_E's effective
+  sample share (their final values), and the classifier's accuracy (the mean of its last 10 % of steps, as noisy
+  per batch): {key: value} for those it holds ({} for a run without the file)."""
   path = run / "precompute.json"
   try:
     rec = json.loads(path.read_text())
