@@ -178,3 +178,20 @@ def sticky_rollout(act, n: int = 32, seed: int = 1) -> np.ndarray:
     obs = sticky_step(obs, np.asarray(act(obs, t)), rng)
     errs.append(np.abs(obs[:, 0] - 1.0))
   return np.asarray(errs)
+
+
+def sticky_expert_error(trainer, expert_state, normalizer, n: int = 32, seed: int = 1,
+                        sampled: bool = False) -> np.ndarray:
+  """|vx − 1| [T, n] of a trained π_E (`Trainer`, its `ExpertState`, the data's `Normalizer`) from rest in the
+  sticky-start world; actions are the policy's mean, or samples (keys from `seed`) with `sampled`."""
+  import jax
+  import jax.numpy as jnp
+
+  from doi_jax.doi.networks import tanh_gaussian_sample
+  keys = jax.random.split(jax.random.PRNGKey(seed), STICKY_LENGTH)
+
+  def act(obs, t):
+    m, s = trainer.policy_net.apply(expert_state.policy.params, jnp.asarray(normalizer(obs), jnp.float32),
+                                    jnp.ones((len(obs), 1)))
+    return tanh_gaussian_sample(m, s, keys[t] if sampled else None)
+  return sticky_rollout(act, n, seed)

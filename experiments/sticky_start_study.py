@@ -22,19 +22,11 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from doi_jax.synthetic import STICKY_LENGTH, STICKY_SHARES, sticky_rollout, write_sticky_start  # noqa: E402
+from doi_jax.synthetic import STICKY_LENGTH, STICKY_SHARES, sticky_expert_error, write_sticky_start  # noqa: E402
 
 def rollout(tr, es, norm, n: int = 32, seed: int = 1, sampled: bool = False) -> tuple[float, float]:
   """π_E from rest: mean |vx − 1| over the second half of the episodes, and the share of those steps within 0.3."""
-  import jax
-  import jax.numpy as jnp
-  from doi_jax.doi.networks import tanh_gaussian_sample
-  keys = jax.random.split(jax.random.PRNGKey(seed), STICKY_LENGTH)
-
-  def act(obs, t):
-    m, s = tr.policy_net.apply(es.policy.params, jnp.asarray(norm(obs), jnp.float32), jnp.ones((len(obs), 1)))
-    return tanh_gaussian_sample(m, s, keys[t] if sampled else None)
-  late = sticky_rollout(act, n, seed)[STICKY_LENGTH // 2:]
+  late = sticky_expert_error(tr, es, norm, n, seed, sampled)[STICKY_LENGTH // 2:]
   return float(late.mean()), float((late < 0.3).mean())
 
 

@@ -105,12 +105,10 @@ def test_expert_reward_gap_sets_the_scale_of_the_expert_reward(tmp_path):
 def _sticky_expert(tmp_path, **precompute):
   """π_E of the `default` pre-compute (3000 BC steps) on the sticky-start toy: (mean |vx − 1| over the second half of
   32 episodes from rest, η_E's share on the expert's rows)."""
-  import jax.numpy as jnp
   from doi_jax.dataset import load_pair
   from doi_jax.doi.config import DEFAULT
-  from doi_jax.doi.networks import tanh_gaussian_sample
   from doi_jax.doi.trainer import Normalizer, Trainer, make_mesh, put_data
-  from doi_jax.synthetic import STICKY_LENGTH, sticky_rollout, write_sticky_start
+  from doi_jax.synthetic import STICKY_LENGTH, sticky_expert_error, write_sticky_start
   off, ex = load_pair(write_sticky_start(tmp_path / "toy", seed=0))
   cfg = dataclasses.replace(DEFAULT, seed=0, expert_policy_steps=3000, **precompute)
   mesh = make_mesh(1)
@@ -120,11 +118,7 @@ def _sticky_expert(tmp_path, **precompute):
   es, _, log_eta = jax.jit(tr.precompute)(jax.random.PRNGKey(0), data)
   w = np.exp(np.asarray(log_eta, np.float64))
   expert_share = w[np.asarray(off.infos["is_expert"])].sum() / w.sum()
-
-  def act(obs, t):
-    m, s = tr.policy_net.apply(es.policy.params, jnp.asarray(norm(obs), jnp.float32), jnp.ones((len(obs), 1)))
-    return tanh_gaussian_sample(m, s, None)
-  return float(sticky_rollout(act)[STICKY_LENGTH // 2:].mean()), float(expert_share)
+  return float(sticky_expert_error(tr, es, norm)[STICKY_LENGTH // 2:].mean()), float(expert_share)
 
 
 def test_a_wider_expert_reward_gap_makes_the_smodice_expert_leave_the_shared_start(tmp_path):
