@@ -146,6 +146,38 @@ def check_checkpoints(cfg) -> Path | None:
   return src
 
 
+# The DominoConfig fields that the saved policies depend on (their parameter shapes and how they act).
+POLICY_FIELDS = ("hidden_sizes", "activation", "action_dist", "num_skills", "obs_clip")
+
+
+def folder_networks(src: Path) -> dict | None:
+  """The policy fields (POLICY_FIELDS) of the DOMINO run that wrote the training folder `src`, from the collect.json
+  beside it (a shipped set's own, or that of the collection holding `src`); None where neither records them."""
+  for meta in (src / "collect.json", src.parent / "collect.json"):
+    try:
+      record = json.loads(meta.read_text())
+    except (OSError, json.JSONDecodeError):
+      continue
+    domino = record.get("domino") if isinstance(record, dict) else None
+    if isinstance(domino, dict) and all(f in domino for f in POLICY_FIELDS):
+      return {f: tuple(domino[f]) if isinstance(domino[f], list) else domino[f] for f in POLICY_FIELDS}
+  return None
+
+
+def adopt_folder_networks(cfg, src: Path, log: Callable[[str], None] = print):
+  """`cfg` with the policy fields of the checkpoints in `src` where that folder records them: the networks are
+  fixed by the checkpoints, so `--domino-checkpoints` works from any config. Says which fields changed."""
+  fields = folder_networks(src)
+  if not fields:
+    return cfg
+  changed = {f: v for f, v in fields.items() if getattr(cfg.domino, f) != v}
+  if not changed:
+    return cfg
+  log(f"{PROG}: --domino-checkpoints {cfg.domino_checkpoints}: using the networks its policies were trained with "
+      f"({', '.join(f'domino.{f}={v}' for f, v in changed.items())})")
+  return dataclasses.replace(cfg, domino=dataclasses.replace(cfg.domino, **changed))
+
+
 def validate_config(cfg) -> None:
   d = cfg.domino
   if len(cfg.mixture) != len(d.checkpoint_iters):
@@ -330,6 +362,8 @@ def collect(cfg, out, force: bool = False, progress: bool = True, *, stop_traini
   """
   validate_config(cfg)
   src = check_checkpoints(cfg)
+  if src is not None:
+    cfg = adopt_folder_networks(cfg, src)
   t0 = time.time()
   import jax
   from doi_jax.domino import trainer as domino

@@ -4,6 +4,7 @@ Solo12, compiles in seconds) with the tiny `smoke` config."""
 
 import dataclasses
 import json
+import shutil
 from pathlib import Path
 
 import h5py
@@ -144,11 +145,29 @@ def test_checkpoint_folder_bad_input(collection, tmp_path):
                                                              num_iterations=7))
   with pytest.raises(UserError, match=r"lacks iterations \[7\]"):
     collect.collect(bad_iters, tmp_path / "c", progress=False)
-  other_net = dataclasses.replace(CFG, domino_checkpoints=str(collection[0] / "training"),
+  # A training folder with no collect.json beside it does not say which networks it holds: a config whose
+  # networks differ is refused before anything is written.
+  bare = tmp_path / "bare" / "training"
+  shutil.copytree(collection[0] / "training", bare)
+  other_net = dataclasses.replace(CFG, domino_checkpoints=str(bare),
                                   domino=dataclasses.replace(CFG.domino, hidden_sizes=(8, 8)))
   with pytest.raises(UserError, match="networks do not match"):
     collect.collect(other_net, tmp_path / "e", progress=False)
   assert not any((tmp_path / n).exists() for n in "bce")
+
+
+def test_checkpoints_bring_their_own_networks(collection, tmp_path, capsys):
+  # The collect.json beside a training folder records the networks its policies have: a config with other
+  # network fields collects the same files as the folder's own config, and its collect.json says what was used.
+  other = dataclasses.replace(CFG, domino_checkpoints=str(collection[0] / "training"),
+                              domino=dataclasses.replace(CFG.domino, hidden_sizes=(8, 8), obs_clip=2.0))
+  collect.collect(other, tmp_path / "f", progress=False)
+  assert "domino.hidden_sizes=(16,)" in capsys.readouterr().out
+  with h5py.File(collection[0] / "offline.hdf5") as a, h5py.File(tmp_path / "f" / "offline.hdf5") as b:
+    np.testing.assert_array_equal(a["actions"][()], b["actions"][()])
+  used = json.loads((tmp_path / "f" / "collect.json").read_text())["domino"]
+  assert used["hidden_sizes"] == [16] and used["obs_clip"] == CFG.domino.obs_clip
+  collect.collect(other, tmp_path / "f", progress=False)   # the same command again resumes (config unchanged)
 
 
 def test_bad_input_messages(tmp_path, collection):

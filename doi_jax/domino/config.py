@@ -104,7 +104,8 @@ class CollectConfig:
   episode_length: int = 250
   """Steps per episode (a time-out ends it)."""
   domino: DominoConfig = DominoConfig()
-  """Trainer hyper-parameters (with `domino_checkpoints`, only the network shapes and checkpoint_iters are used)."""
+  """Trainer hyper-parameters. With `domino_checkpoints`, only checkpoint_iters is used, and the policy fields
+  (hidden_sizes, activation, action_dist, num_skills, obs_clip) are taken from the folder where it records them."""
   domino_checkpoints: str = ""
   """Draw the episodes from a finished DOMINO training folder instead of training one: the path of the `training/`
   folder of an earlier `doi collect` (policies/<iteration>/, done.json), e.g. to re-collect a dataset of another
