@@ -142,7 +142,8 @@ def check_checkpoints(cfg) -> Path | None:
   missing = [i for i in cfg.domino.checkpoint_iters if i not in have]
   if missing:
     raise UserError(f"--domino-checkpoints {cfg.domino_checkpoints!r}: {src / 'policies'} lacks iterations {missing} "
-                    f"of domino.checkpoint_iters (it has {sorted(have)})")
+                    f"of domino.checkpoint_iters (it has {sorted(have)}; pick {len(cfg.mixture)} of those with "
+                    "--domino.checkpoint-iters, one per mixture share)")
   return src
 
 
