@@ -161,7 +161,7 @@ def folder_networks(src: Path) -> dict | None:
       continue
     domino = record.get("domino") if isinstance(record, dict) else None
     if isinstance(domino, dict) and all(f in domino for f in POLICY_FIELDS):
-      return {f: tuple(domino[f]) if isinstance(domino[f], list) else domino[f] for f in POLICY_FIELDS}
+      return {f: domino[f] for f in POLICY_FIELDS}
   return None
 
 
@@ -171,12 +171,13 @@ def adopt_folder_networks(cfg, src: Path, log: Callable[[str], None] = print):
   fields = folder_networks(src)
   if not fields:
     return cfg
-  changed = {f: v for f, v in fields.items() if getattr(cfg.domino, f) != v}
+  adopted = configs.replace(cfg.domino, fields)   # JSON lists become the fields' tuples, as on the command line
+  changed = [f for f in POLICY_FIELDS if getattr(adopted, f) != getattr(cfg.domino, f)]
   if not changed:
     return cfg
   log(f"{PROG}: --domino-checkpoints {cfg.domino_checkpoints}: using the networks its policies were trained with "
-      f"({', '.join(f'domino.{f}={v}' for f, v in changed.items())})")
-  return dataclasses.replace(cfg, domino=dataclasses.replace(cfg.domino, **changed))
+      f"({', '.join(f'domino.{f}={getattr(adopted, f)}' for f in changed)})")
+  return dataclasses.replace(cfg, domino=adopted)
 
 
 def validate_config(cfg) -> None:
