@@ -14,7 +14,7 @@ through `DatasetWriter`). With `domino_checkpoints`, training/ is a copy of a fi
 Offline data (the DOI paper's Supplementary C): a mixture over the training checkpoints in order
 (1/2, 1/4, 1/8, 1/16, 1/32, 1/32 of the non-expert rows), all skills of each, stochastic actions,
 plus 1/160 of the rows from the expert. Expert = the deterministic target skill 0 of the last
-checkpoint. Fixed command (1, 0, 0), domain randomisation on.
+checkpoint (`expert_skill` picks another). Fixed command (1, 0, 0), domain randomisation on.
 
 Rows are produced in *windows* of `episode_length` steps: every window starts from a fresh reset;
 an episode that terminates inside a window is followed by a new one (auto-reset), and the last
@@ -105,8 +105,8 @@ def plan(cfg) -> dict[str, np.ndarray]:
   rows = []
   for c, n in enumerate(counts):
     rows += [(c, w % d.num_skills, 0) for w in range(n)]
-  rows += [(n_ckpt - 1, 0, 1)] * n_exp
-  expert = [(n_ckpt - 1, 0, 1)] * cfg.expert_episodes
+  rows += [(n_ckpt - 1, cfg.expert_skill, 1)] * n_exp
+  expert = [(n_ckpt - 1, cfg.expert_skill, 1)] * cfg.expert_episodes
   return {"offline": np.asarray(rows, np.int64).reshape(-1, 3), "expert": np.asarray(expert, np.int64).reshape(-1, 3)}
 
 
@@ -196,6 +196,9 @@ def validate_config(cfg) -> None:
       raise UserError(f"{name} must be ≥ 1, got {getattr(cfg, name)}")
   if d.num_iterations < 1:
     raise UserError(f"domino.num_iterations must be ≥ 1, got {d.num_iterations}")
+  if not 0 <= cfg.expert_skill < d.num_skills:
+    raise UserError(f"--expert-skill {cfg.expert_skill}: the skills are 0 … {d.num_skills - 1} (domino.num_skills "
+                    f"{d.num_skills})")
 
 
 # --- the rollout of one chunk -----------------------------------------------------------------------
@@ -366,6 +369,7 @@ def collect(cfg, out, force: bool = False, progress: bool = True, *, stop_traini
   src = check_checkpoints(cfg)
   if src is not None:
     cfg = adopt_folder_networks(cfg, src)
+    validate_config(cfg)  # num_skills may come from the folder
   t0 = time.time()
   import jax
   from doi_jax.domino import trainer as domino

@@ -80,6 +80,23 @@ def test_expert_file_is_deterministic_skill_0_of_the_last_checkpoint(collection)
     assert f.attrs["kind"] == "expert"
 
 
+def test_expert_skill_picks_the_expert(collection, tmp_path):
+  # expert_skill names the skill of the last checkpoint that plays the expert, in expert.hdf5 and in D_O's
+  # expert rows; the other offline rows are those of the default.
+  cfg = dataclasses.replace(CFG, domino_checkpoints=str(collection[0] / "training"), expert_skill=2)
+  collect.collect(cfg, tmp_path / "s2", progress=False)
+  with h5py.File(tmp_path / "s2" / "expert.hdf5") as f, h5py.File(collection[0] / "expert.hdf5") as ref:
+    assert np.all(f["infos/skill"][:] == 2) and np.all(f["infos/is_expert"][:])
+    assert not np.allclose(f["actions"][:], ref["actions"][:])
+  with h5py.File(tmp_path / "s2" / "offline.hdf5") as f, h5py.File(collection[0] / "offline.hdf5") as ref:
+    is_exp = f["infos/is_expert"][:].astype(bool)
+    assert is_exp.any() and np.all(f["infos/skill"][:][is_exp] == 2)
+    np.testing.assert_array_equal(f["actions"][:][~is_exp], ref["actions"][:][~is_exp])
+  with pytest.raises(UserError, match=r"--expert-skill 5: the skills are 0 … 4"):
+    collect.collect(dataclasses.replace(CFG, expert_skill=5), tmp_path / "bad", progress=False)
+  assert not (tmp_path / "bad").exists()
+
+
 def _arrays(path):
   with h5py.File(path) as f:
     out = {}

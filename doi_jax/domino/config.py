@@ -117,6 +117,9 @@ class CollectConfig:
   """Rows of expert.hdf5 = expert_episodes × episode_length."""
   expert_fraction: float = 1.0 / 160.0
   """Share of offline rows that come from the expert (paper: 1/160)."""
+  expert_skill: int = 0
+  """Skill of the last checkpoint whose deterministic policy is the expert: 0 is DOMINO's target skill (task reward
+  alone, the paper's expert); another skill where the target skill has not learnt the task in the run at hand."""
   mixture: Tuple[float, ...] = (1 / 2, 1 / 4, 1 / 8, 1 / 16, 1 / 32, 1 / 32)
   """Share of the non-expert offline rows from each checkpoint, in checkpoint order."""
   collect_envs: int = 1024
