@@ -83,7 +83,9 @@ def test_expert_file_is_deterministic_skill_0_of_the_last_checkpoint(collection)
 def test_expert_skill_picks_the_expert(collection, tmp_path):
   # expert_skill names the skill of the last checkpoint that plays the expert, in expert.hdf5 and in D_O's
   # expert rows; the other offline rows are those of the default.
-  cfg = dataclasses.replace(CFG, domino_checkpoints=str(collection[0] / "training"), expert_skill=2)
+  # (num_iterations is the folder's business: checkpoints past the config's own run length are fine.)
+  cfg = dataclasses.replace(CFG, domino_checkpoints=str(collection[0] / "training"), expert_skill=2,
+                            domino=dataclasses.replace(CFG.domino, num_iterations=2))
   collect.collect(cfg, tmp_path / "s2", progress=False)
   with h5py.File(tmp_path / "s2" / "expert.hdf5") as f, h5py.File(collection[0] / "expert.hdf5") as ref:
     assert np.all(f["infos/skill"][:] == 2) and np.all(f["infos/is_expert"][:])

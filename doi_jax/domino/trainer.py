@@ -334,12 +334,12 @@ def train(env, cfg: DominoConfig, out_dir, progress: bool = True, stop_after: in
   out = Path(out_dir)
   trainer = Trainer(env, cfg)
   ckpts = Checkpoints(out)
+  if (out / "done.json").exists():  # finished (here or in the folder a collection draws from): nothing to train
+    return trainer
   n_total = cfg.num_iterations
   bad = [i for i in cfg.checkpoint_iters if not 0 <= i <= n_total]
   if bad:
     raise UserError(f"domino.checkpoint_iters {bad} lie outside [0, domino.num_iterations={n_total}]")
-  if (out / "done.json").exists():
-    return trainer
   # One scan length for every call (one compile): the largest that hits every logging,
   # checkpoint and resume iteration.
   chunk = math.gcd(cfg.log_every, cfg.resume_every, n_total, *cfg.checkpoint_iters)
