@@ -15,7 +15,7 @@ with t = 0, on rows with t < 10 and on every row at the rest state (observation 
 the episode starts, any t): who is imitated at the rest state every episode starts in.
 
 Variants (any subset, in order):
-  eta                η_E of the config's pre-compute (SMODICE: classifier → V_E → η_E)
+  eta                η_E of the config's pre-compute (classifier → V_E → η_E; λ_gp 0 unless the config says; eta_gp10 is SMODICE's)
   eta_gpW            η_E with the classifier's gradient-penalty weight λ_gp = W (e.g. eta_gp0)
   eta_vX             η_E with X × expert_value_steps (e.g. eta_v5)
   eta_late           η_E with zero weight on the checkpoints before the last two

@@ -121,13 +121,18 @@ def _sticky_expert(tmp_path, **precompute):
   return float(sticky_expert_error(tr, es, norm)[STICKY_LENGTH // 2:].mean()), float(expert_share)
 
 
-def test_a_wider_expert_reward_gap_makes_the_smodice_expert_leave_the_shared_start(tmp_path):
+def test_the_default_classifier_makes_the_smodice_expert_leave_the_shared_start(tmp_path):
   # The toy (doi_jax.synthetic.write_sticky_start): every episode starts at a sticky rest state shared by all
   # behaviours; 5 % of D_O is the expert. SMODICE's recipe (λ_gp 10, R_E = logit) gives a deterministic π_E that
-  # never leaves the start; R_E scaled so that the expert's states beat the starts by 8 nats walks to the target.
-  # Measured (seed 0): |vx − 1| 1.00 and 0.15; η_E on the expert rows 23 % and 58 %.
-  stands, share_smodice = _sticky_expert(tmp_path / "smodice")
-  walks, share_gap = _sticky_expert(tmp_path / "gap8", expert_reward_gap=8.0)
+  # never leaves the start. The default (no gradient penalty) walks to the target, and so does SMODICE's λ_gp with
+  # R_E scaled so that the expert's states beat the starts by 8 nats. Fails if the default goes back to λ_gp 10.
+  from doi_jax.doi.config import DEFAULT
+  assert DEFAULT.gp_weight == 0.0
+  stands, share_smodice = _sticky_expert(tmp_path / "smodice", gp_weight=10.0)
+  walks_default, _ = _sticky_expert(tmp_path / "default")
+  walks_gap, share_gap = _sticky_expert(tmp_path / "gap8", gp_weight=10.0, expert_reward_gap=8.0)
+  print(f"|vx - 1|: SMODICE {stands:.3f}, default {walks_default:.3f}, gap 8 {walks_gap:.3f}")
   assert stands > 0.8, stands
-  assert walks < 0.35, walks
+  assert walks_default < 0.35, walks_default
+  assert walks_gap < 0.35, walks_gap
   assert share_gap > share_smodice

@@ -59,8 +59,11 @@ class DOIConfig:
   """Initial μ_z (σ(0) = 0.5: imitation and diversity weighted equally)."""
   mu_clip: float = 10.0
   """|μ_z| ≤ mu_clip (σ within 4.5e-5 of 0 or 1), so μ can always come back."""
-  gp_weight: float = 10.0
-  """λ_gp of the classifier's WGAN-GP gradient penalty (SMODICE: 10)."""
+  gp_weight: float = 0.0
+  """λ_gp of the classifier's WGAN-GP gradient penalty. SMODICE uses 10 (`--gp-weight 10` for its recipe); here 0:
+  the penalty holds the logit's slope near 1 per std of Π, so leaving the rest state every episode starts from is
+  worth a few nats and η_E's π_E stands. On data with a walking expert (the shipped solo12_cpu set, 320k rows, the
+  paper config) π_E's |vx − 1| is 0.999 m/s with 10 and 0.234 with 0 (docs/why_policies_walk.md)."""
   expert_reward_scale: float = 1.0
   """κ in R_E = κ · logit c(Π(s)). 1 is SMODICE (logit ≈ log d_E/d_O at the Bayes optimum). The
   gradient penalty bounds the logit's range to a few nats, and η_E moves its mass onto a small
@@ -169,7 +172,7 @@ PAPER = DOIConfig()
 DEFAULT = dataclasses.replace(
     PAPER,
     batch_size=256, outer_steps=40, grad_steps=100,
-    classifier_steps=1500, expert_value_steps=2000, expert_policy_steps=1500,
+    classifier_steps=1500, expert_value_steps=2000, expert_policy_steps=15000,
     value_hidden=(64, 64), policy_hidden=(64, 64), disc_hidden=(64, 64), classifier_hidden=(64, 64),
     value_lr=1e-3, disc_lr=1e-3, mu_lr=5e-3, checkpoint_every=10)
 """Finishes in a few minutes on 2 CPU cores on a ~40k-row dataset (small nets, fewer steps; the

@@ -129,14 +129,16 @@ class CollectConfig:
 
 
 def _default() -> CollectConfig:
-  # DOMINO trained on 2 CPU cores, ≤ 10 min incl. compile (~2 min of it): 128 envs × 24 steps ×
-  # 50 iterations ≈ 154k env steps; checkpoints at the paper's iterations scaled by 50/2000; 40k
-  # offline rows. A pipeline check: 50 iterations cannot teach the robot to walk.
+  # Draws from the shipped set solo12_cpu: DOMINO by the paper's recipe at 2048 envs × 160 iterations, trained on
+  # 2 CPU cores in 31 min (doi_jax/checkpoints/solo12_cpu/MANIFEST.json has the command). Its target skill 0
+  # still stands at iteration 160 while skills 1 and 3 walk (|vx − 1| 0.15 / 0.11), so skill 3 is the expert.
+  # 1280 offline episodes (320k rows, 8 of them expert episodes) are collected in ≈ 85 s on 2 cores.
+  # `--domino-checkpoints ''` retrains the set from scratch with the same fields.
   return CollectConfig(
       domino=DominoConfig(
-          num_envs=128, unroll_length=24, num_iterations=50, hidden_sizes=(128, 128),
-          checkpoint_iters=(0, 1, 3, 12, 38, 50), resume_every=10, log_every=1, num_minibatches=4),
-      offline_episodes=160, expert_episodes=40, collect_envs=40)
+          num_envs=2048, num_iterations=160, checkpoint_iters=(0, 16, 40, 80, 140, 160), resume_every=20,
+          log_every=5),
+      domino_checkpoints="solo12_cpu", expert_skill=3, offline_episodes=1280, expert_episodes=40, collect_envs=40)
 
 
 def _paper() -> CollectConfig:
