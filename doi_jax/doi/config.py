@@ -175,7 +175,7 @@ DEFAULT = dataclasses.replace(
     classifier_steps=1500, expert_value_steps=2000, expert_policy_steps=15000,
     value_hidden=(64, 64), policy_hidden=(64, 64), disc_hidden=(64, 64), classifier_hidden=(64, 64),
     value_lr=1e-3, disc_lr=1e-3, mu_lr=5e-3, checkpoint_every=10)
-"""Finishes in a few minutes on 2 CPU cores on a ~40k-row dataset (small nets, fewer steps; the
-larger value/discriminator learning rates make up for the 9× fewer outer steps × K)."""
+"""Finishes in about 3.5 min on 2 CPU cores on the default collection's 320k rows (small nets, fewer steps; the
+larger value/discriminator learning rates make up for the 9× fewer outer steps × K; π_E gets 15000 BC steps)."""
 
 NAMED = {"default": DEFAULT, "paper": PAPER}

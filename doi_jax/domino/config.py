@@ -131,8 +131,8 @@ class CollectConfig:
 def _default() -> CollectConfig:
   # Draws from the shipped set solo12_cpu: DOMINO by the paper's recipe at 2048 envs × 160 iterations, trained on
   # 2 CPU cores in 31 min (doi_jax/checkpoints/solo12_cpu/MANIFEST.json has the command). Its target skill 0
-  # still stands at iteration 160 while skills 1 and 3 walk (|vx − 1| 0.15 / 0.11), so skill 3 is the expert.
-  # 1280 offline episodes (320k rows, 8 of them expert episodes) are collected in ≈ 85 s on 2 cores.
+  # still stands at iteration 160 while skills 1 and 3 walk (tracking error 0.15 / 0.11), so skill 3 is the expert.
+  # 1280 offline episodes (320k rows, 8 of them expert episodes) are collected in ≈ 80 s on 2 cores.
   # `--domino-checkpoints ''` retrains the set from scratch with the same fields.
   return CollectConfig(
       domino=DominoConfig(
