@@ -40,7 +40,7 @@ import numpy as np
 import tyro
 
 from doi_jax import configs, runs
-from doi_jax.doi.config import NAMED, DOIConfig
+from doi_jax.doi.config import NAMED, DOIConfig, with_recorded_defaults
 from doi_jax.errors import UserError
 from doi_jax.fileio import JsonlWriter, atomic_path, write_json
 
@@ -210,6 +210,8 @@ def check_run_dir(run_dir: Path, record: dict) -> bool:
       raise ValueError("not a JSON object")
   except (OSError, ValueError) as e:
     raise UserError(f"{cfg_path}: unreadable ({e}); use a fresh --out folder") from None
+  if isinstance(old.get("config"), dict):
+    old = {**old, "config": with_recorded_defaults(old["config"])}
   now, before = _compared(record), _compared(old)
   # A run written before a field was recorded (no data fingerprint, no `expert`) is compared on what it has.
   if "expert" not in before:
@@ -492,7 +494,7 @@ def load_run(run_dir: str | os.PathLike) -> TrainedRun:
     raise UserError(f"{cfg_path}: missing; is {str(run_dir)!r} a `doi train` run folder?")
   try:
     record = json.loads(cfg_path.read_text())
-    cfg = configs.from_dict(DOIConfig, record["config"])
+    cfg = configs.from_dict(DOIConfig, with_recorded_defaults(record["config"]))
     ds = record["dataset"]
     for key in ("obs_dim", "act_dim", "num_rows", "projection"):
       ds[key]  # noqa: B018 - KeyError (reported below) if the record lacks it

@@ -54,10 +54,13 @@ def mdp():
               mu0=mu0_emp, rewards=rewards, eye=np.eye(S, dtype=np.float32))
 
 
-def exact_occupancy(mdp, reward_sa: np.ndarray) -> np.ndarray:
-  """The primal optimum d*(triple) by SLSQP (independent of the dual code)."""
+def exact_occupancy(mdp, reward_sa: np.ndarray, ref: np.ndarray | None = None) -> np.ndarray:
+  """The primal optimum d*(triple) of max E_d[R] − KL(d ‖ ref) by SLSQP (independent of the dual code).
+
+  `reward_sa` is R per (s, a) [S, A] or per triple [T]; `ref` is a distribution over the triples (default d_O)."""
   trip, d_o = mdp["trip"], mdp["d_o"]
-  r = reward_sa[trip[:, 0], trip[:, 1]]
+  r = reward_sa[trip[:, 0], trip[:, 1]] if reward_sa.ndim == 2 else reward_sa
+  ref = d_o if ref is None else ref
   # Flow constraints as A_eq d = b: outflow(s) − γ inflow(s) = (1 − γ) μ0(s).
   a_eq = np.zeros((S, len(d_o)))
   a_eq[trip[:, 0], np.arange(len(d_o))] += 1.0
@@ -65,7 +68,7 @@ def exact_occupancy(mdp, reward_sa: np.ndarray) -> np.ndarray:
   b_eq = (1 - GAMMA) * mdp["mu0"]
 
   def f(d):
-    return -(d @ r - np.sum(d * np.log(d / d_o))), -(r - np.log(d / d_o) - 1.0)
+    return -(d @ r - np.sum(d * np.log(d / ref))), -(r - np.log(d / ref) - 1.0)
   res = minimize(f, np.full(len(d_o), 1.0 / len(d_o)), jac=True, method="SLSQP",
                  bounds=[(1e-12, 1.0)] * len(d_o),
                  constraints=[{"type": "eq", "fun": lambda d: a_eq @ d - b_eq, "jac": lambda d: a_eq}],
@@ -125,6 +128,30 @@ def test_smodice_dagger_gives_the_same_eta_for_all_skills(mdp, solved):
   shared = np.broadcast_to(mdp["rewards"][2], (3, S, A))
   etas = np.exp(phase1_tabular(mdp, shared, seed=7))
   np.testing.assert_allclose(etas[1:], np.broadcast_to(etas[0], etas[1:].shape), atol=1e-3)
+
+
+@pytest.mark.parametrize("sig", [0.5, 0.2])
+def test_expert_kl_reward_solves_the_lagrangian_of_the_kl_to_the_expert(mdp, solved, sig):
+  """`expert-kl`'s reward makes Phase 1 solve max (1 − σ)/σ·E_d[disc] − KL(d ‖ d_E), the Lagrangian of
+  "max diversity s.t. KL(d_z ‖ d_E) ≤ ε"; eq. 19's reward, at the same σ, solves a problem that also pulls d
+  toward d_O, so its ratios are another answer."""
+  exact, _ = solved
+  trip, d_o, rows = mdp["trip"], mdp["d_o"], mdp["row_to_t"]
+  d_e = exact[2]                                   # an expert occupancy (it satisfies the flow constraints)
+  disc = mdp["rewards"][0][trip[:, 0], trip[:, 1]]  # a stand-in for the discriminator term, per triple
+  log_eta_e = np.log(d_e / d_o)
+  target = exact_occupancy(mdp, (1 - sig) / sig * disc, ref=d_e) / d_o
+  etas = {}
+  for form in ("expert-kl", "eq19"):
+    reward = lagrange.skill_reward(jnp.asarray(disc[rows][None], jnp.float32),
+                                   jnp.asarray(log_eta_e[rows], jnp.float32), jnp.array([sig]), form)
+    etas[form] = np.exp(phase1_log_ratios(mdp["eye"], mdp["s"], mdp["s2"], mdp["s"][mdp["init"]],
+                                          np.asarray(reward), gamma=GAMMA, clip=20.0, steps=4000)[0])
+  np.testing.assert_allclose(etas["expert-kl"], target[rows], rtol=2e-3, atol=2e-3)
+  assert np.max(np.abs(etas["eq19"] - target[rows])) > 0.05
+  # eq. 19's extra (1 − σ)·KL(d ‖ d_O) term: its occupancy lies closer to D_O's
+  kl_o = {f: np.mean(e * np.log(e)) for f, e in etas.items()}  # KL(d ‖ d_O) from the ratios
+  assert kl_o["eq19"] < kl_o["expert-kl"]
 
 
 @pytest.fixture(scope="module")

@@ -218,6 +218,23 @@ def test_run_recorded_before_skill_policy_init_still_resumes(trained, data_dir, 
     train.main(["--data", str(data_dir), "--out", str(trained), *TINY, "--skill-policy-init", "random"])
 
 
+def test_run_recorded_before_skill_reward_resumes_as_eq19(trained, data_dir, tmp_path):
+  """A config.json without `skill_reward` was trained under eq. 19 (the default then): it resumes, and loads, as
+  eq19, and today's default (expert-kl) is refused for it by name."""
+  import shutil
+  old = tmp_path / "old"
+  shutil.copytree(trained, old)
+  rec = json.loads((old / "config.json").read_text())
+  assert rec["config"].pop("skill_reward") == "expert-kl"
+  (old / "config.json").write_text(json.dumps(rec))
+  before = {p.name: p.stat().st_mtime_ns for p in (old / "checkpoints").iterdir()}
+  with pytest.raises(UserError, match="another run.*skill_reward"):
+    train.main(["--data", str(data_dir), "--out", str(old), *TINY])
+  assert cli_main(["train", "--data", str(data_dir), "--out", str(old), *TINY, "--skill-reward", "eq19"]) == 0
+  assert {p.name: p.stat().st_mtime_ns for p in (old / "checkpoints").iterdir()} == before
+  assert train.load_run(old).config.skill_reward == "eq19"
+
+
 def _run_folder_of_another_run_is_refused_untouched(trained, data_dir):
   cfg_before = (trained / "config.json").read_bytes()
   metrics_before = (trained / "metrics.jsonl").read_bytes()
@@ -397,6 +414,24 @@ def test_expert_reward_scale_multiplies_the_classifier_logit(tiny_trainer, pair)
   r1, r4 = tr.expert_reward(es, data), tr4.expert_reward(es, data)
   assert float(jnp.std(r1)) > 0
   np.testing.assert_allclose(r4, 4.0 * r1, rtol=1e-6, atol=1e-6)
+
+
+def test_expert_kl_skill_reward_is_eq19_over_sigma(tiny_trainer, pair):
+  """The trainer's rewards under `--skill-reward expert-kl` are eq. 19's divided by σ(μ_z)."""
+  from doi_jax.doi.trainer import Trainer
+  tr, data, log_eta_e = tiny_trainer
+  off = pair[0]
+  forms = {f: Trainer(dataclasses.replace(TINY_CFG, skill_reward=f), off.obs_dim, off.act_dim,
+                      len(off.projection), off.num_rows, tr.mesh) for f in ("eq19", "expert-kl")}
+  st = tr.init_doi(jax.random.PRNGKey(4))
+  st = st.replace(mu=st.mu.replace(params=jnp.array([-1.5, 0.7])))
+  rows = jnp.arange(off.num_rows)
+  r = {f: t.skill_reward_rows(st, jnp.float32(jnp.nan), log_eta_e, data)(rows)[0] for f, t in forms.items()}
+  sig = jax.nn.sigmoid(st.mu.params)
+  np.testing.assert_allclose(r["expert-kl"], r["eq19"] / sig[:, None], rtol=1e-5, atol=1e-5)
+  assert float(jnp.max(jnp.abs(r["expert-kl"] - r["eq19"]))) > 0.1
+  with pytest.raises(UserError, match="--fixed-sigma 0"):
+    dataclasses.replace(TINY_CFG, skill_reward="expert-kl", fixed_sigma=(0.0, 0.5)).validate()
 
 
 # ------------------------------------------------------------------ sharding

@@ -98,6 +98,14 @@ class DOIConfig:
   Solo12 data (mean pairwise ℓ1 of η_z fell from 0.16 to 0.03 over a `default` run, at chance
   discriminator accuracy). c = 10 lets the discriminator reward break the symmetry between skills:
   ℓ1 rose to 1.4 / 1.9 / 2.0 for ε = 1 / 2 / 4 and φ_z settled at ε for ε ∈ {1, 2} (README)."""
+  skill_reward: Literal["expert-kl", "eq19"] = "expert-kl"
+  """How σ(μ_z) mixes the two terms of a skill's reward. `eq19` (the paper): R_z = (1 − σ)·c·disc + σ·log η_E, whose
+  DICE optimum is d_z ∝ d_O·η_E^σ·exp((1 − σ)·c·disc): as σ falls the occupancy moves back toward D_O as a whole.
+  `expert-kl` (here the default): R_z = log η_E + (1 − σ)/σ·c·disc (eq. 19 divided by σ), the Lagrangian of "max
+  diversity subject to KL(d_z‖d_E) ≤ ε" itself, whose optimum d_z ∝ d_E·exp((1 − σ)/σ·c·disc) stays on the expert's
+  support whatever σ. The two agree at σ = 1 (ε = 0, SMODICE†). On the default data, eq19's skills stand at ε ≥ 2
+  (their ratios move to D_O's standing half); expert-kl's walk at every ε ≤ 2, and their diversity rises with ε
+  (docs/why_policies_walk.md)."""
   log_ratio_clip: float = 20.0
   """|log η| ≤ this: ratios stay strictly positive and finite."""
   checkpoint_every: int = 10
@@ -144,6 +152,9 @@ class DOIConfig:
     for s in self.fixed_sigma:
       if not 0.0 <= s <= 1.0:
         raise UserError(f"--fixed-sigma {s}: σ(μ) must lie in [0, 1]")
+      if s == 0.0 and self.skill_reward == "expert-kl":
+        raise UserError("--fixed-sigma 0: with --skill-reward expert-kl the discriminator's weight (1 − σ)/σ is "
+                        "infinite at σ = 0; give a σ in (0, 1]")
     for name in ("batch_size", "outer_steps", "grad_steps", "checkpoint_every", "disdain_members",
                  "eval_chunk", "ratio_rows", "keep_checkpoints"):
       if getattr(self, name) < 1:
@@ -174,8 +185,8 @@ class DOIConfig:
 
 PAPER = DOIConfig()
 """The paper's scale: 350 outer × 200 gradient steps per phase, batch 512, 5 skills, 256-256 nets. Departures (measured
-in docs/why_policies_walk.md): λ_gp 0 and skills that start as π_E; `--gp-weight 10 --skill-policy-init random` is the
-paper's recipe."""
+in docs/why_policies_walk.md): λ_gp 0, skills that start as π_E, and the skill reward eq. 19 / σ;
+`--gp-weight 10 --skill-policy-init random --skill-reward eq19` is the paper's recipe."""
 
 DEFAULT = dataclasses.replace(
     PAPER,
@@ -189,3 +200,11 @@ larger value/discriminator learning rates make up for the 9× fewer outer steps 
 skills start from it."""
 
 NAMED = {"default": DEFAULT, "paper": PAPER}
+
+BEFORE_FIELD = {"skill_reward": "eq19"}
+"""Fields added since runs were first recorded, with the value that a record lacking them was trained under."""
+
+
+def with_recorded_defaults(config: dict) -> dict:
+  """A recorded config (a run's config.json `config`) with the fields it predates set to what it ran under."""
+  return {**BEFORE_FIELD, **config}

@@ -19,6 +19,19 @@ def sigma(mu: jax.Array, fixed_sigma: jax.Array) -> jax.Array:
   return jnp.where(jnp.isnan(fixed_sigma), jax.nn.sigmoid(mu), fixed_sigma)
 
 
+def skill_reward(disc_term: jax.Array, log_eta_expert: jax.Array, sig: jax.Array, form: str) -> jax.Array:
+  """R_z [Z, B] from the (scaled) discriminator term [Z, B], log η_E [B] and σ(μ_z) [Z].
+
+  `eq19`: (1 − σ)·disc + σ·log η_E. Phase 1 then maximises σ·(−KL(d_z‖d_E)) + (1 − σ)·(E[disc] − KL(d_z‖d_O)):
+  the diversity half carries its own pull toward D_O. `expert-kl`: log η_E + (1 − σ)/σ·disc, i.e. eq. 19 / σ, for
+  which Phase 1 maximises (1 − σ)/σ·E[disc] − KL(d_z‖d_E): the Lagrangian of the constrained problem itself."""
+  if form == "expert-kl":
+    return ((1.0 - sig) / sig)[:, None] * disc_term + log_eta_expert[None]
+  if form == "eq19":
+    return (1.0 - sig)[:, None] * disc_term + sig[:, None] * log_eta_expert[None]
+  raise ValueError(f"unknown skill reward form {form!r}")
+
+
 def kl_estimate(log_eta: jax.Array, log_eta_expert: jax.Array,
                 mask: jax.Array | None = None) -> jax.Array:
   """φ_z = mean_{D_O}[η_z (log η_z − log η_E)]: log_eta [Z, N], log_eta_expert [N] -> [Z]."""

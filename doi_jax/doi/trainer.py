@@ -348,7 +348,8 @@ class Trainer:
   def skill_reward_rows(self, st: DOIState, fixed_sigma: jax.Array, log_eta_e: jax.Array,
                         data: Data):
     """i -> (R_z(s, a) [Z, B] of eq. 19, DISDAIN bonus [B]) for rows i, with the state's
-    discriminator and μ: R_z = (1 − σ(μ_z)) · c · disc term + σ(μ_z) · log η_E."""
+    discriminator and μ: R_z = (1 − σ(μ_z)) · c · disc term + σ(μ_z) · log η_E, or that divided by σ(μ_z)
+    (`skill_reward = expert-kl`)."""
     z = self.cfg.num_skills
     if not self.use_disc:  # SMODICE†: σ ≡ 1, the discriminator term vanishes
       return lambda i: (jnp.broadcast_to(log_eta_e[i][None], (z, i.shape[0])), jnp.zeros(i.shape[0]))
@@ -362,7 +363,7 @@ class Trainer:
     def fn(i):
       term, bonus = disc_rows(i)
       term = self.cfg.disc_reward_scale * term
-      return (1.0 - sig)[:, None] * term + sig[:, None] * log_eta_e[i][None], bonus
+      return lagrange.skill_reward(term, log_eta_e[i], sig, self.cfg.skill_reward), bonus
     return fn
 
   def skill_log_ratios(self, st: DOIState, fixed_sigma, log_eta_e, data) -> jax.Array:

@@ -130,7 +130,7 @@ def train_command(run: Path, config: dict) -> str | None:
   """The `doi train` command that reproduces RUN: its named config plus every field that differs from it."""
   if not isinstance(config.get("config"), dict):
     return None
-  from doi_jax.doi.config import NAMED
+  from doi_jax.doi.config import NAMED, with_recorded_defaults
   name = config.get("config_name") or "default"
   parts = ["doi train"]
   if config.get("data"):
@@ -142,7 +142,7 @@ def train_command(run: Path, config: dict) -> str | None:
     parts.append(f"--expert-share {expert['share']:g}")
   parts += [f"--config {shlex.quote(name)}", f"--out {shlex.quote(str(run))}"]
   base = configs.to_dict(NAMED[name]) if name in NAMED else {}
-  for k, v in config["config"].items():
+  for k, v in with_recorded_defaults(config["config"]).items():
     if k in base and base[k] != v:
       vals = v if isinstance(v, list) else [v]
       parts.append(f"--{k.replace('_', '-')} " + " ".join(shlex.quote(str(x)) for x in vals))
