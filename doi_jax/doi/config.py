@@ -185,8 +185,9 @@ class DOIConfig:
 
 PAPER = DOIConfig()
 """The paper's scale: 350 outer × 200 gradient steps per phase, batch 512, 5 skills, 256-256 nets. Departures (measured
-in docs/why_policies_walk.md): λ_gp 0, skills that start as π_E, and the skill reward eq. 19 / σ;
-`--gp-weight 10 --skill-policy-init random --skill-reward eq19` is the paper's recipe."""
+in docs/why_policies_walk.md, docs/IMPLEMENTATION.md): λ_gp 0, skills that start as π_E, the skill reward eq. 19 / σ
+and its discriminator term × 10; `--gp-weight 10 --skill-policy-init random --skill-reward eq19 --disc-reward-scale 1`
+is the paper's recipe."""
 
 DEFAULT = dataclasses.replace(
     PAPER,
