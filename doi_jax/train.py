@@ -40,7 +40,7 @@ import numpy as np
 import tyro
 
 from doi_jax import configs, runs
-from doi_jax.doi.config import NAMED, DOIConfig, with_recorded_defaults
+from doi_jax.doi.config import BEFORE_FIELD, NAMED, DOIConfig, with_recorded_defaults
 from doi_jax.errors import UserError
 from doi_jax.fileio import JsonlWriter, atomic_path, write_json
 
@@ -210,25 +210,32 @@ def check_run_dir(run_dir: Path, record: dict) -> bool:
       raise ValueError("not a JSON object")
   except (OSError, ValueError) as e:
     raise UserError(f"{cfg_path}: unreadable ({e}); use a fresh --out folder") from None
-  if isinstance(old.get("config"), dict):
-    old = {**old, "config": with_recorded_defaults(old["config"])}
+  raw = old.get("config") if isinstance(old.get("config"), dict) else {}
+  if raw:  # fields added since the run was recorded: the values it ran under (doi_jax/doi/config.py BEFORE_FIELD)
+    old = {**old, "config": with_recorded_defaults(raw)}
   now, before = _compared(record), _compared(old)
   # A run written before a field was recorded (no data fingerprint, no `expert`) is compared on what it has.
   if "expert" not in before:
     now.pop("expert", None)
-  # Fields added since: a run recorded before `skill_policy_init` existed started its skills afresh; the field acts
-  # only before the first checkpoint, which a resumed run already has, so such a run resumes under either value.
+  # A run recorded before `skill_policy_init` existed started its skills afresh; the field acts only before the
+  # first checkpoint, which a resumed run already has, so such a run resumes under either value.
   if isinstance(before.get("config"), dict) and isinstance(now.get("config"), dict):
     for k in START_ONLY_FIELDS:
-      if k not in before["config"]:
+      if k not in raw:
         now["config"].pop(k, None)
+        before["config"].pop(k, None)
   for part in ("dataset", "expert"):
     if isinstance(before.get(part), dict) and isinstance(now.get(part), dict):
       now[part] = {k: v for k, v in now[part].items() if k in before[part]}
   diffs = runs.config_diff(now, before, where="RUN")
   if diffs:
+    cfg_now = now.get("config") if isinstance(now.get("config"), dict) else {}
+    unrecorded = [f"--{k.replace('_', '-')} {v}" for k, v in BEFORE_FIELD.items()
+                  if raw and k not in raw and k not in START_ONLY_FIELDS and cfg_now.get(k) != v]
+    hint = (f"; it was recorded before {', '.join(o.split()[0] for o in unrecorded)} existed: to resume it, pass "
+            + " ".join(unrecorded)) if unrecorded else ""
     raise UserError(f"--out {str(run_dir)!r} holds another run (config.json differs: "
-                    + "; ".join(diffs[:8]) + "); choose another --out or repeat that run's options")
+                    + "; ".join(diffs[:8]) + f"){hint}; choose another --out or repeat that run's options")
   return True
 
 

@@ -5,7 +5,8 @@ all skills, rewards computed on each batch's rows; η's normaliser and φ_z on `
 statistics rows; Phase 2: K steps of discriminator ensemble + skill policy;
 Phase 3: φ_z and K Adam steps on μ). Skill families (value nets, DISDAIN members) are batched
 ensembles (one bmm per layer), the efficient way to write them in PyTorch; everything stays on
-the device. Written for timing: it is not part of the package and not tested for learning.
+the device. Written for timing: it is not part of the package and not tested for learning. Its skill
+reward is eq. 19's, (1 − σ)·disc + σ·log η_E; doi_jax's default divides it by σ, at the same cost.
 """
 
 from __future__ import annotations

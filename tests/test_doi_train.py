@@ -228,11 +228,34 @@ def test_run_recorded_before_skill_reward_resumes_as_eq19(trained, data_dir, tmp
   assert rec["config"].pop("skill_reward") == "expert-kl"
   (old / "config.json").write_text(json.dumps(rec))
   before = {p.name: p.stat().st_mtime_ns for p in (old / "checkpoints").iterdir()}
-  with pytest.raises(UserError, match="another run.*skill_reward"):
+  with pytest.raises(UserError, match="another run.*skill_reward.*to resume it, pass --skill-reward eq19"):
     train.main(["--data", str(data_dir), "--out", str(old), *TINY])
   assert cli_main(["train", "--data", str(data_dir), "--out", str(old), *TINY, "--skill-reward", "eq19"]) == 0
   assert {p.name: p.stat().st_mtime_ns for p in (old / "checkpoints").iterdir()} == before
   assert train.load_run(old).config.skill_reward == "eq19"
+
+
+def test_reproduce_command_of_an_old_record_names_what_it_ran_under(tmp_path):
+  """`doi eval`'s reproduce command for a config.json that predates skill_reward and skill_policy_init."""
+  from doi_jax import configs
+  from doi_jax.evaluation.inputs import train_command
+  cfg = configs.to_dict(DEFAULT)
+  for k in ("skill_reward", "skill_policy_init"):
+    del cfg[k]
+  cmd = train_command(tmp_path / "run", {"config": cfg, "config_name": "default", "data": "data/default"})
+  assert "--skill-reward eq19" in cmd and "--skill-policy-init random" in cmd
+  cfg_now = configs.to_dict(DEFAULT)
+  cmd = train_command(tmp_path / "run", {"config": cfg_now, "config_name": "default", "data": "data/default"})
+  assert "--skill-reward" not in cmd and "--skill-policy-init" not in cmd
+
+
+def test_fixed_sigma_below_the_learned_range_is_refused_under_expert_kl():
+  cfg = dataclasses.replace(TINY_CFG, fixed_sigma=(1e-50, 0.5))
+  with pytest.raises(UserError, match=r"--fixed-sigma 1e-50.*--skill-reward eq19"):
+    cfg.validate()
+  dataclasses.replace(cfg, skill_reward="eq19").validate()  # the paper's sweep allows any σ in [0, 1]
+  dataclasses.replace(cfg, variant="smodice-dagger").validate()  # no discriminator term to weigh
+  dataclasses.replace(TINY_CFG, fixed_sigma=(1e-4, 1.0)).validate()
 
 
 def _run_folder_of_another_run_is_refused_untouched(trained, data_dir):

@@ -20,7 +20,9 @@ class DOIConfig:
   epsilon: tuple[float, ...] = (0.0, 1.0, 2.0, 4.0)
   """KL budgets ε of the constraint φ_z ≤ ε; all values train at once (jax.vmap) in one program."""
   fixed_sigma: tuple[float, ...] = ()
-  """If given: fixed-μ variant (Supplementary D), sweeps these values of σ(μ_z) in [0, 1] instead of ε."""
+  """If given: fixed-μ variant (Supplementary D), sweeps these values of σ(μ_z) instead of ε: in [0, 1] with
+  `--skill-reward eq19` (the paper's sweep), in [σ(−mu_clip), 1] with expert-kl, where the discriminator term weighs
+  (1 − σ)/σ."""
   variant: Literal["doi", "smodice-dagger"] = "doi"
   """`doi`, or `smodice-dagger` = skill-conditioned SMODICE without discriminator (σ(μ_z) ≡ 1)."""
   gamma: float = 0.99
@@ -93,19 +95,17 @@ class DOIConfig:
   disdain_scale: float = 1.0
   """Scale of the DISDAIN bonus H[mean_i q_i] − mean_i H[q_i] added to log(|Z| q̄(z|s))."""
   disc_reward_scale: float = 10.0
-  """Multiplier c of the discriminator term of eq. 19: R_z = (1 − σ)·c·log(|Z| q̄)/|Z| + σ·log η_E.
-  c = 1 is eq. 19 to the letter; with it the skills' η contract to one common solution on our
-  Solo12 data (mean pairwise ℓ1 of η_z fell from 0.16 to 0.03 over a `default` run, at chance
-  discriminator accuracy). c = 10 lets the discriminator reward break the symmetry between skills:
-  ℓ1 rose to 1.4 / 1.9 / 2.0 for ε = 1 / 2 / 4 and φ_z settled at ε for ε ∈ {1, 2} (README)."""
+  """Multiplier c of the discriminator term c·log(|Z| q̄)/|Z| (weighted (1 − σ)/σ under skill_reward expert-kl,
+  1 − σ under eq19). c = 1 is the paper's. Under eq19, c = 1 made the skills' η contract to one common solution on
+  our Solo12 data (mean pairwise ℓ1 of η_z 0.16 → 0.03 over a `default` run, discriminator at chance), and c = 10
+  let them separate (ℓ1 1.4 / 1.9 / 2.0 for ε = 1 / 2 / 4). Under expert-kl, c = 1 separates them as much offline,
+  but the CPU default's ε = 4 skills then walk alike (docs/why_policies_walk.md)."""
   skill_reward: Literal["expert-kl", "eq19"] = "expert-kl"
-  """How σ(μ_z) mixes the two terms of a skill's reward. `eq19` (the paper): R_z = (1 − σ)·c·disc + σ·log η_E, whose
-  DICE optimum is d_z ∝ d_O·η_E^σ·exp((1 − σ)·c·disc): as σ falls the occupancy moves back toward D_O as a whole.
-  `expert-kl` (here the default): R_z = log η_E + (1 − σ)/σ·c·disc (eq. 19 divided by σ), the Lagrangian of "max
-  diversity subject to KL(d_z‖d_E) ≤ ε" itself, whose optimum d_z ∝ d_E·exp((1 − σ)/σ·c·disc) stays on the expert's
-  support whatever σ. The two agree at σ = 1 (ε = 0, SMODICE†). On the default data, eq19's skills stand at ε ≥ 2
-  (their ratios move to D_O's standing half); expert-kl's walk at every ε ≤ 2, and their diversity rises with ε
-  (docs/why_policies_walk.md)."""
+  """The skill reward. `expert-kl` (default): log η_E + (1 − σ)/σ·c·disc, which holds each skill within KL ε of the
+  expert and spends the budget on the discriminator term alone. `eq19` (the paper's eq. 19): (1 − σ)·c·disc +
+  σ·log η_E, which also pulls every skill toward the offline data as σ falls. Runs trained before this option existed
+  used eq19. σ = σ(μ_z) is the skill's Lagrange weight, η_E the expert's ratio, disc the discriminator term. On the
+  default data eq19's skills stand at ε ≥ 2; expert-kl's walk at every ε ≤ 2 (docs/why_policies_walk.md)."""
   log_ratio_clip: float = 20.0
   """|log η| ≤ this: ratios stay strictly positive and finite."""
   checkpoint_every: int = 10
@@ -152,9 +152,11 @@ class DOIConfig:
     for s in self.fixed_sigma:
       if not 0.0 <= s <= 1.0:
         raise UserError(f"--fixed-sigma {s}: σ(μ) must lie in [0, 1]")
-      if s == 0.0 and self.skill_reward == "expert-kl":
-        raise UserError("--fixed-sigma 0: with --skill-reward expert-kl the discriminator's weight (1 − σ)/σ is "
-                        "infinite at σ = 0; give a σ in (0, 1]")
+      low = 0.5 * (1.0 - math.tanh(0.5 * self.mu_clip))  # σ(−mu_clip), the least σ a learned μ reaches
+      if s < low and self.skill_reward == "expert-kl" and self.variant == "doi":
+        raise UserError(f"--fixed-sigma {s}: with --skill-reward expert-kl (the default) the discriminator term "
+                        f"weighs (1 − σ)/σ, {'infinite' if s == 0 else f'{(1 - s) / s:.3g}'} here; give a σ in "
+                        f"[{low:.2g}, 1] (σ(−mu_clip)), or pass --skill-reward eq19 for the paper's fixed-σ sweep")
     for name in ("batch_size", "outer_steps", "grad_steps", "checkpoint_every", "disdain_members",
                  "eval_chunk", "ratio_rows", "keep_checkpoints"):
       if getattr(self, name) < 1:
@@ -202,7 +204,7 @@ skills start from it."""
 
 NAMED = {"default": DEFAULT, "paper": PAPER}
 
-BEFORE_FIELD = {"skill_reward": "eq19"}
+BEFORE_FIELD = {"skill_reward": "eq19", "skill_policy_init": "random"}
 """Fields added since runs were first recorded, with the value that a record lacking them was trained under."""
 
 

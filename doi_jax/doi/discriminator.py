@@ -3,7 +3,7 @@
 Loss (Phase 2): max Σ_z E_{D_O}[η_z log q(z|Π(s))] / |Z|, for each of the M ensemble members
 (independent initialisations, same data).
 
-Reward term of eq. 19 (the part weighted by 1 − σ(μ_z)):
+Reward term of eq. 19 (the part weighted by 1 − σ(μ_z); by (1 − σ)/σ under `skill_reward = expert-kl`):
     (log(|Z| q̄(z|Π(s))) + scale · (H[q̄(·|s)] − mean_i H[q_i(·|s)])) / |Z|,   q̄ = mean_i q_i.
 The paper notes q collapses to uniform; DISDAIN's ensemble-disagreement bonus rewards states
 where the members disagree (not yet discriminable), which keeps skills spreading apart.
