@@ -1,7 +1,7 @@
 """`doi train`: train DOI skills offline from a dataset folder; `fit_dataset` and `load_run` for Python.
 
     doi train --data DIR --config default|paper --out RUN [--epsilon 0 1 2 4]
-              [--fixed-sigma 0.2 0.5 ...] [--variant doi|smodice-dagger] [--FIELD VALUE ...]
+              [--fixed-sigma 0.2 0.5 ...] [--variant doi|smodice-dagger] [--projection i,j,k] [--FIELD VALUE ...]
 
     from doi_jax import fit, load_run           # fit = fit_dataset
     fit("data/default", "runs/mine", "default", outer_steps=100, epsilon=(0, 1))
@@ -33,6 +33,7 @@ import json
 import os
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Annotated, Any, Callable, Literal
 
@@ -63,6 +64,9 @@ class TrainCommand:
   it, --data may be one D4RL file or Minari folder (D_O)."""
   expert_share: Annotated[float | None, tyro.conf.arg(metavar="F")] = None
   """D_E = the states of the fraction F of D_O's episodes with the highest return (instead of an expert file)."""
+  projection: Annotated[str | None, tyro.conf.arg(metavar="i,j,k")] = None
+  """Observation columns of Π(s), what the state classifier and the discriminator see, instead of the dataset's
+  `projection` attribute (e.g. 0,1,5 for Solo12's vx, vy, ωz). Recorded in RUN/config.json."""
   config: Literal[tuple(NAMED)] = "default"  # type: ignore[valid-type]
   """Named config whose values are the defaults of the fields below (`default`: 2 CPU cores; `paper`: the paper's scale on a GPU)."""
   progress: bool = True
@@ -125,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
   cmd.validate()
   t0 = time.time()
   res = fit_dataset(cmd.data, cmd.out, cmd.cfg, config_name=cmd.config, progress=cmd.progress, expert=cmd.expert,
-                    expert_share=cmd.expert_share)
+                    expert_share=cmd.expert_share, projection=cmd.projection)
   eps, _ = cmd.cfg.sweep()
   print(f"{PROG}: wrote {cmd.out}/ratios.npz ({len(eps)} sweep entries × {cmd.cfg.num_skills} skills, outer step "
         f"{res['outer_step']}) in {time.time() - t0:.0f} s\nnext: doi eval --run {cmd.out}")
@@ -135,14 +139,16 @@ def main(argv: list[str] | None = None) -> int:
 def fit_dataset(data: str | os.PathLike, out: str | os.PathLike, config: str | DOIConfig = "default", *,
                 config_name: str | None = None, progress: bool = True, num_devices: int | None = None,
                 stop_after: int | None = None, expert: str | os.PathLike | None = None,
-                expert_share: float | None = None, **overrides) -> dict:
+                expert_share: float | None = None, projection: str | Sequence[int] | None = None,
+                **overrides) -> dict:
   """Trains (or resumes) DOI on the dataset folder `data` into the run folder `out`: `doi train` from Python.
 
   config: a named config (`"default"`, `"paper"`) or a DOIConfig; `overrides` replace its fields
   (`fit_dataset("data/default", "runs/x", "paper", epsilon=(0, 1), outer_steps=50)`). Everything is checked
   first (UserError, nothing written); a run folder holding another run is refused, the same run resumes.
   `config_name` records the name when `config` is an instance. `expert` / `expert_share`: D_E from another file
-  or folder, or from D_O's best episodes (see `dataset.load_pair`). Returns {"outer_step", "log_eta" [E, Z, N],
+  or folder, or from D_O's best episodes (see `dataset.load_pair`). `projection`: Π(s)'s observation columns
+  ("0,1,5" or [0, 1, 5]) instead of the dataset's `projection` attribute. Returns {"outer_step", "log_eta" [E, Z, N],
   "log_eta_expert" [N], "states"} of the end (`stop_after`: stop once that many outer steps are saved).
   """
   name, cfg = configs.resolve(NAMED, config, overrides)
@@ -151,9 +157,20 @@ def fit_dataset(data: str | os.PathLike, out: str | os.PathLike, config: str | D
   maybe_initialize_distributed()
   from doi_jax.dataset import load_pair
   offline, expert_data = load_pair(data, expert=expert, expert_share=expert_share)
+  if projection is not None:
+    offline = with_projection(offline, projection)
   return fit(cfg, offline, expert_data, Path(out), config_name=name or config_name, data_dir=str(data),
              num_devices=num_devices, stop_after=stop_after, progress=progress,
              expert_source={"expert": None if expert is None else str(expert), "expert_share": expert_share})
+
+
+def with_projection(offline, projection: str | Sequence[int]):
+  """`offline` with Π(s) = these observation columns ("0,1,5" or a sequence); UserError naming --projection."""
+  from doi_jax.external_data import parse_projection
+  text = projection if isinstance(projection, str) else ",".join(str(int(i)) for i in projection)
+  proj = parse_projection(text, offline.obs_dim, what="--projection")
+  attrs = {**offline.attrs, "projection_option": proj}
+  return dataclasses.replace(offline, projection=np.asarray(proj, np.int32), attrs=attrs)
 
 
 def run_record(cfg: DOIConfig, offline, config_name: str | None, data_dir: str | None, expert=None,
@@ -163,6 +180,8 @@ def run_record(cfg: DOIConfig, offline, config_name: str | None, data_dir: str |
   rec = {"config": configs.to_dict(cfg), "dataset": _dataset_summary(offline),
          "config_name": config_name, "data": str(Path(data_dir).resolve()) if data_dir else None,
          "format_version": 1}
+  if "projection_option" in offline.attrs:  # `--projection` (not compared on resume: dataset.projection is)
+    rec["projection_option"] = [int(i) for i in offline.attrs["projection_option"]]
   if expert is not None:
     rec["expert"] = _expert_summary(expert, expert_source)
   return rec

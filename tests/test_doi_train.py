@@ -249,6 +249,24 @@ def test_reproduce_command_of_an_old_record_names_what_it_ran_under(tmp_path):
   assert "--skill-reward" not in cmd and "--skill-policy-init" not in cmd
 
 
+def test_projection_option_replaces_the_datasets_pi(data_dir, tmp_path):
+  """`--projection` sets the columns the classifier and discriminator see; recorded, compared on resume, named in
+  the reproduce command; bad indices are refused by name before anything is written."""
+  from doi_jax.evaluation.inputs import train_command
+  run = tmp_path / "proj"
+  for bad, msg in (("0,9", "out of range"), ("1,1", "repeats"), ("a,b", "comma-separated")):
+    with pytest.raises(UserError, match=f"--projection.*{msg}"):
+      train.main(["--data", str(data_dir), "--out", str(run), *TINY, "--projection", bad])
+  assert not run.exists()
+  assert cli_main(["train", "--data", str(data_dir), "--out", str(run), *TINY, "--projection", "0,2,3"]) == 0
+  rec = json.loads((run / "config.json").read_text())
+  assert rec["dataset"]["projection"] == [0, 2, 3] and rec["projection_option"] == [0, 2, 3]
+  assert train.load_run(run).projection.tolist() == [0, 2, 3]
+  assert "--projection 0,2,3" in train_command(run, rec)
+  with pytest.raises(UserError, match="another run.*dataset.projection"):
+    train.main(["--data", str(data_dir), "--out", str(run), *TINY])  # the file's Π is [2, 3]
+
+
 def test_fixed_sigma_below_the_learned_range_is_refused_under_expert_kl():
   cfg = dataclasses.replace(TINY_CFG, fixed_sigma=(1e-50, 0.5))
   with pytest.raises(UserError, match=r"--fixed-sigma 1e-50.*--skill-reward eq19"):

@@ -140,6 +140,8 @@ def train_command(run: Path, config: dict) -> str | None:
     parts.append(f"--expert {shlex.quote(str(expert['path']))}")
   if expert.get("share") is not None:
     parts.append(f"--expert-share {expert['share']:g}")
+  if config.get("projection_option"):
+    parts.append("--projection " + ",".join(str(i) for i in config["projection_option"]))
   parts += [f"--config {shlex.quote(name)}", f"--out {shlex.quote(str(run))}"]
   base = configs.to_dict(NAMED[name]) if name in NAMED else {}
   for k, v in with_recorded_defaults(config["config"]).items():

@@ -55,6 +55,9 @@ def evaluate_run(run: Path, cfg: EvalConfig, data_dir: Path | None) -> RunResult
     if "is_expert" in offline.infos and (data_dir / "expert.hdf5").exists():  # for the Π ceiling
       from doi_jax.dataset import load_expert
       expert_states = load_expert(data_dir / "expert.hdf5", offline)
+    if config.get("projection_option"):  # the run's Π (`doi train --projection`), not the file's
+      from doi_jax.train import with_projection
+      offline = with_projection(offline, config["projection_option"])
 
   sweep = sweep_of(ratios, config)
   log(f"{run}: offline metrics over {ratios['eta'].shape[2]} transitions, {', '.join(sweep['labels'])}, "
