@@ -7,6 +7,9 @@ Runs the trained run's SMODICE expert π_E and its skills at one ε (`--epsilon-
 obstacle env for every (height, width) box: success rate (the base passes the box's far edge without a fall),
 fall rate, and how far along x episode 0 of each policy got (its final base x; the box's near face is at
 `obstacle_distance`).
+`--data-policies ITER` runs the dataset's own DOMINO policies of checkpoint iteration ITER (every skill,
+deterministic, from DATA/training) in the skills' place: what the behaviours in the data can do at each box, the
+most a skill that imitates them can be expected to do.
 The same rollouts as `doi eval`'s obstacle test (deterministic actions, the data's env settings), so the table
 says whether a failure there is the policy's or the geometry's. JSON written atomically.
 """
@@ -34,6 +37,9 @@ def main(argv=None) -> int:
   ap.add_argument("--heights", type=float, nargs="+", default=[0.05, 0.1, 0.3, 0.6])
   ap.add_argument("--widths", type=float, nargs="+", default=[0.1, 0.3, 0.6])
   ap.add_argument("--epsilon-index", type=int, default=0, help="which sweep entry's skills run beside π_E")
+  ap.add_argument("--data-policies", type=int, default=None, metavar="ITER",
+                  help="run the data's DOMINO policies of this checkpoint iteration (DATA/training) instead of the "
+                       "skills")
   ap.add_argument("--episodes", type=int, default=32)
   ap.add_argument("--seed", type=int, default=1)
   ap.add_argument("--out", default="obstacle_geometry.json")
@@ -63,16 +69,23 @@ def probe(args) -> int:
   data_dir = Path(args.data)
   off = load_offline(data_dir / "offline.hdf5")
   settings = evaluate.env_settings(off, data_dir, "solo12_obstacle")
-  z, b = trained.num_skills, args.episodes
-  p = z + 1  # the skills of one ε, then π_E
-  skills = jnp.broadcast_to(jnp.arange(z)[:, None], (z, b))
+  b = args.episodes
+  if args.data_policies is None:
+    z = trained.num_skills
+    skills = jnp.broadcast_to(jnp.arange(z)[:, None], (z, b))
+    apply = lambda o: trained.policy_apply(o, args.epsilon_index, skills)
+    names = [f"skill {k}" for k in range(z)]
+  else:
+    apply, z = data_policies(off, data_dir, args.data_policies, b)
+    names = [f"data ckpt {args.data_policies} skill {k}" for k in range(z)]
+  p = z + 1  # the skills (or the data's policies), then π_E
 
   def act(obs, key=None):
     o = obs.reshape((p, b) + obs.shape[1:])
-    a = trained.policy_apply(o[:-1], args.epsilon_index, skills)
+    a = apply(o[:-1])
     return jnp.concatenate([a.reshape((-1,) + a.shape[2:]), trained.expert_apply(o[-1])], axis=0)
 
-  names = [f"skill {k}" for k in range(z)] + ["SMODICE expert"]
+  names = names + ["SMODICE expert"]
   rows = []
   for h in args.heights:
     for w in args.widths:
@@ -88,13 +101,40 @@ def probe(args) -> int:
       for j, name in enumerate(names):
         rows.append({"height": h, "width": w, "policy": name, "success": float(succ[j].mean()),
                      "fell": float(fell[j].mean()), "final_x_episode0": float(x_end[j])})
-      print(f"box {h:g} m high × {w:g} m wide: π_E success {succ[-1].mean():.0%}, skills "
+      print(f"box {h:g} m high × {w:g} m wide: π_E success {succ[-1].mean():.0%}, "
+            + ("skills " if args.data_policies is None else f"data checkpoint {args.data_policies}'s skills ")
             + " ".join(f"{s:.0%}" for s in succ[:-1].mean(-1)) + f" ({time.time() - t0:.0f} s)", flush=True)
   cfg = env.config
   write_json(Path(args.out), {"run": str(args.run), "epsilon": float(trained.epsilons[args.epsilon_index]),
+                              "data_policies": args.data_policies,
                               "episodes": b, "obstacle_distance": cfg.obstacle_distance,
                               "obstacle_depth": cfg.obstacle_depth, "rows": rows})
   return 0
+
+
+def data_policies(off, data_dir: Path, iteration: int, episodes: int):
+  """`(apply(obs [Z, B, D]) -> actions [Z, B, A], Z)`: the deterministic actions of every skill of the data's DOMINO
+  checkpoint `iteration`, loaded from DATA/training with the networks the data's collection config names."""
+  import json
+
+  import jax
+  import jax.numpy as jnp
+  from doi_jax import configs
+  from doi_jax.domino import trainer as domino
+  from doi_jax.domino.config import CollectConfig
+
+  if "config" not in off.attrs:
+    raise UserError(f"--data-policies: {data_dir}/offline.hdf5 has no 'config' attribute (not written by doi collect)")
+  cfg = configs.from_dict(CollectConfig, json.loads(off.attrs["config"]))
+  training = data_dir / "training"
+  if not (training / "policies").is_dir():
+    raise UserError(f"--data-policies: {training}/policies does not exist (the DOMINO checkpoints of the data)")
+  tr = domino.Trainer(domino.make_env(cfg.env, cfg.command, cfg.episode_length), cfg.domino)
+  (pol,) = domino.load_policies(tr, training, [iteration])
+  z = cfg.domino.num_skills
+  skills = jnp.broadcast_to(jnp.arange(z)[:, None], (z, episodes))
+  act = jax.vmap(lambda o, s: tr.policy.act(pol["actor"], pol["normalizer"], o, s))
+  return (lambda obs: act(obs, skills)), z
 
 
 if __name__ == "__main__":

@@ -267,3 +267,34 @@ def test_shipped_set_by_name(collection, tmp_path, monkeypatch):
   for name in collect.DATA_FILES:
     with h5py.File(collection[0] / name) as a, h5py.File(tmp_path / "d" / name) as b:
       np.testing.assert_array_equal(a["observations"][()], b["observations"][()])
+
+
+def _obstacle_probe():
+  import importlib.util
+  path = Path(__file__).resolve().parents[1] / "experiments" / "obstacle_geometry.py"
+  spec = importlib.util.spec_from_file_location("obstacle_geometry", path)
+  mod = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(mod)
+  return mod
+
+
+def test_obstacle_probe_runs_the_datas_own_policies(collection):
+  """experiments/obstacle_geometry.py --data-policies ITER: the data's DOMINO policies, rebuilt from the offline file's
+  config and DATA/training, give back the deterministic expert rows' actions for the expert skill (and not for the
+  other skills); an iteration that was not saved is refused by name."""
+  out, _, offline, _ = collection
+  probe = _obstacle_probe()
+  rows = np.flatnonzero(offline.infos["is_expert"])[:7]
+  assert rows.size == 7
+  last = CFG.domino.checkpoint_iters[-1]
+  assert set(offline.infos["checkpoint"][rows]) == {last}
+  apply, z = probe.data_policies(offline, out, last, rows.size)
+  assert z == CFG.domino.num_skills
+  obs = np.broadcast_to(offline.observations[rows], (z,) + offline.observations[rows].shape)
+  actions = np.asarray(apply(obs))
+  assert actions.shape == (z, rows.size, offline.actions.shape[1])
+  np.testing.assert_allclose(actions[CFG.expert_skill], offline.actions[rows], atol=1e-5)
+  others = [k for k in range(z) if k != CFG.expert_skill]
+  assert all(np.abs(actions[k] - offline.actions[rows]).max() > 1e-3 for k in others)
+  with pytest.raises(UserError, match="lacks the checkpoints of iterations"):
+    probe.data_policies(offline, out, last + 1, 2)
