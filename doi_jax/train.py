@@ -67,6 +67,10 @@ class TrainCommand:
   projection: Annotated[str | None, tyro.conf.arg(metavar="i,j,k")] = None
   """Observation columns of Π(s), what the state classifier and the discriminator see, instead of the dataset's
   `projection` attribute (e.g. 0,1,5 for Solo12's vx, vy, ωz). Recorded in RUN/config.json."""
+  disc_projection: Annotated[str | None, tyro.conf.arg(metavar="i,j,k")] = None
+  """Observation columns the discriminator sees, when the skills should differ in something other than Π(s) (the
+  classifier, hence η_E and the KL budget, keeps Π(s)); e.g. 9,10,...,20 for Solo12's joint angles. Default: Π(s).
+  Recorded in RUN/config.json."""
   config: Literal[tuple(NAMED)] = "default"  # type: ignore[valid-type]
   """Named config whose values are the defaults of the fields below (`default`: 2 CPU cores; `paper`: the paper's scale on a GPU)."""
   progress: bool = True
@@ -105,6 +109,7 @@ def _dataset_summary(offline) -> dict:
   from doi_jax.dataset import fingerprint
   return {"num_rows": int(offline.num_rows), "obs_dim": int(offline.obs_dim),
           "act_dim": int(offline.act_dim), "projection": [int(i) for i in offline.projection],
+          **({} if (d := disc_projection_of(offline)) is None else {"disc_projection": [int(i) for i in d]}),
           "env": offline.env_name, "num_episodes": int(offline.init_mask.sum()),
           "fingerprint": fingerprint(offline.observations, offline.actions, offline.next_observations,
                                      offline.terminals, offline.timeouts)}
@@ -129,7 +134,8 @@ def main(argv: list[str] | None = None) -> int:
   cmd.validate()
   t0 = time.time()
   res = fit_dataset(cmd.data, cmd.out, cmd.cfg, config_name=cmd.config, progress=cmd.progress, expert=cmd.expert,
-                    expert_share=cmd.expert_share, projection=cmd.projection)
+                    expert_share=cmd.expert_share, projection=cmd.projection,
+                    disc_projection=cmd.disc_projection)
   eps, _ = cmd.cfg.sweep()
   print(f"{PROG}: wrote {cmd.out}/ratios.npz ({len(eps)} sweep entries × {cmd.cfg.num_skills} skills, outer step "
         f"{res['outer_step']}) in {time.time() - t0:.0f} s\nnext: doi eval --run {cmd.out}")
@@ -140,7 +146,7 @@ def fit_dataset(data: str | os.PathLike, out: str | os.PathLike, config: str | D
                 config_name: str | None = None, progress: bool = True, num_devices: int | None = None,
                 stop_after: int | None = None, expert: str | os.PathLike | None = None,
                 expert_share: float | None = None, projection: str | Sequence[int] | None = None,
-                **overrides) -> dict:
+                disc_projection: str | Sequence[int] | None = None, **overrides) -> dict:
   """Trains (or resumes) DOI on the dataset folder `data` into the run folder `out`: `doi train` from Python.
 
   config: a named config (`"default"`, `"paper"`) or a DOIConfig; `overrides` replace its fields
@@ -148,7 +154,8 @@ def fit_dataset(data: str | os.PathLike, out: str | os.PathLike, config: str | D
   first (UserError, nothing written); a run folder holding another run is refused, the same run resumes.
   `config_name` records the name when `config` is an instance. `expert` / `expert_share`: D_E from another file
   or folder, or from D_O's best episodes (see `dataset.load_pair`). `projection`: Π(s)'s observation columns
-  ("0,1,5" or [0, 1, 5]) instead of the dataset's `projection` attribute. Returns {"outer_step", "log_eta" [E, Z, N],
+  ("0,1,5" or [0, 1, 5]) instead of the dataset's `projection` attribute; `disc_projection`: the columns the
+  discriminator sees instead of Π(s)'s. Returns {"outer_step", "log_eta" [E, Z, N],
   "log_eta_expert" [N], "states"} of the end (`stop_after`: stop once that many outer steps are saved).
   """
   name, cfg = configs.resolve(NAMED, config, overrides)
@@ -159,6 +166,8 @@ def fit_dataset(data: str | os.PathLike, out: str | os.PathLike, config: str | D
   offline, expert_data = load_pair(data, expert=expert, expert_share=expert_share)
   if projection is not None:
     offline = with_projection(offline, projection)
+  if disc_projection is not None:
+    offline = with_disc_projection(offline, disc_projection)
   return fit(cfg, offline, expert_data, Path(out), config_name=name or config_name, data_dir=str(data),
              num_devices=num_devices, stop_after=stop_after, progress=progress,
              expert_source={"expert": None if expert is None else str(expert), "expert_share": expert_share})
@@ -171,6 +180,21 @@ def with_projection(offline, projection: str | Sequence[int]):
   proj = parse_projection(text, offline.obs_dim, what="--projection")
   attrs = {**offline.attrs, "projection_option": proj}
   return dataclasses.replace(offline, projection=np.asarray(proj, np.int32), attrs=attrs)
+
+
+def with_disc_projection(offline, columns: str | Sequence[int]):
+  """`offline` whose discriminator sees these observation columns (attrs["disc_projection_option"]); UserError naming
+  --disc-projection."""
+  from doi_jax.external_data import parse_projection
+  text = columns if isinstance(columns, str) else ",".join(str(int(i)) for i in columns)
+  cols = parse_projection(text, offline.obs_dim, what="--disc-projection")
+  return dataclasses.replace(offline, attrs={**offline.attrs, "disc_projection_option": cols})
+
+
+def disc_projection_of(offline) -> np.ndarray | None:
+  """The discriminator's observation columns when they are not Π(s)'s (`with_disc_projection`), else None."""
+  cols = offline.attrs.get("disc_projection_option")
+  return None if cols is None else np.asarray(cols, np.int32)
 
 
 def run_record(cfg: DOIConfig, offline, config_name: str | None, data_dir: str | None, expert=None,
@@ -352,8 +376,10 @@ def _fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name, data_di
 
   mesh = make_mesh(num_devices)
   norm = Normalizer.fit(offline.observations)
-  data = put_data(offline, expert, offline.projection, norm, mesh)
-  tr = get_trainer(cfg, offline.obs_dim, offline.act_dim, len(offline.projection), offline.num_rows, mesh)
+  disc = disc_projection_of(offline)
+  data = put_data(offline, expert, offline.projection, norm, mesh, disc)
+  tr = get_trainer(cfg, offline.obs_dim, offline.act_dim, len(offline.projection), offline.num_rows, mesh,
+                   None if disc is None else len(disc))
   is_main = jax.process_index() == 0
   seed_key = jax.random.PRNGKey(cfg.seed)
   pre_key, init_key, run_key = (jax.random.fold_in(seed_key, i) for i in range(3))
@@ -530,7 +556,7 @@ def load_run(run_dir: str | os.PathLike) -> TrainedRun:
     raise UserError(f"{run_dir / 'checkpoints'}: no checkpoint yet; run `doi train` first")
   eps, fs = cfg.sweep()
   tr = Trainer(dataclasses.replace(cfg, batch_size=1), ds["obs_dim"], ds["act_dim"],
-               len(ds["projection"]), ds["num_rows"], make_mesh(1))
+               len(ds["projection"]), ds["num_rows"], make_mesh(1), len(ds.get("disc_projection", ds["projection"])))
   # The checkpoint's layout only (shapes, dtypes, one device): initialising the networks and optimiser states
   # op by op, only to overwrite them, cost tens of seconds on a CPU.
   layout = jax.eval_shape(lambda k: {"expert": tr.init_expert(k), "doi": stack(tr.init_doi(k), len(eps)),

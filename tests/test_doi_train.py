@@ -267,6 +267,31 @@ def test_projection_option_replaces_the_datasets_pi(data_dir, tmp_path):
     train.main(["--data", str(data_dir), "--out", str(run), *TINY])  # the file's Π is [2, 3]
 
 
+def test_disc_projection_option_gives_the_discriminator_its_own_columns(data_dir, tmp_path):
+  """`--disc-projection` sets what the discriminator sees while Π(s) (the classifier's) stays the file's: the
+  discriminator's input layer has that many columns (a run that fed it Π(s) instead would fail on the shapes),
+  recorded under dataset, compared on resume, named in the reproduce command; bad indices are refused by name
+  before anything is written."""
+  from doi_jax.evaluation.inputs import train_command
+  run = tmp_path / "disc"
+  for bad, msg in (("0,9", "out of range"), ("1,1", "repeats"), ("x", "comma-separated")):
+    with pytest.raises(UserError, match=f"--disc-projection.*{msg}"):
+      train.main(["--data", str(data_dir), "--out", str(run), *TINY, "--disc-projection", bad])
+  assert not run.exists()
+  assert cli_main(["train", "--data", str(data_dir), "--out", str(run), *TINY, "--disc-projection", "0,1,3"]) == 0
+  rec = json.loads((run / "config.json").read_text())
+  assert rec["dataset"]["projection"] == [2, 3] and rec["dataset"]["disc_projection"] == [0, 1, 3]
+  loaded = train.load_run(run)
+  assert loaded.projection.tolist() == [2, 3]
+  kernels = [x for path, x in jax.tree_util.tree_leaves_with_path(loaded.params["doi"].disc.params)
+             if "kernel" in jax.tree_util.keystr(path)]
+  assert kernels[0].shape[-2] == 3  # [E, members, 3, hidden] (or without the members axis): the 3 columns
+  assert "--disc-projection 0,1,3" in train_command(run, rec)
+  with pytest.raises(UserError, match="another run.*disc_projection"):
+    train.main(["--data", str(data_dir), "--out", str(run), *TINY])
+  assert cli_main(["train", "--data", str(data_dir), "--out", str(run), *TINY, "--disc-projection", "0,1,3"]) == 0
+
+
 def test_fixed_sigma_below_the_learned_range_is_refused_under_expert_kl():
   cfg = dataclasses.replace(TINY_CFG, fixed_sigma=(1e-50, 0.5))
   with pytest.raises(UserError, match=r"--fixed-sigma 1e-50.*--skill-reward eq19"):

@@ -49,6 +49,7 @@ class Data(struct.PyTreeNode):
   proj: jax.Array          # f32 [N, P]: Π(s) (standardised)
   init_idx: jax.Array      # i32 [N0]: rows that start an episode
   expert_proj: jax.Array   # f32 [M, P]: Π(s) of the expert states
+  disc_proj: jax.Array     # f32 [N, Q]: what the discriminator sees (Π(s) unless a separate projection is given)
 
 
 class ExpertState(struct.PyTreeNode):
@@ -92,9 +93,12 @@ def make_mesh(num_devices: int | None = None) -> Mesh:
   return Mesh(np.array(devices[:n]), ("data",))
 
 
-def put_data(offline, expert, projection: np.ndarray, norm: Normalizer, mesh: Mesh) -> Data:
-  """numpy dataset -> `Data` replicated on the mesh (works across hosts: built per shard)."""
+def put_data(offline, expert, projection: np.ndarray, norm: Normalizer, mesh: Mesh,
+             disc_projection: np.ndarray | None = None) -> Data:
+  """numpy dataset -> `Data` replicated on the mesh (works across hosts: built per shard). `disc_projection`: the
+  observation columns the discriminator sees (None: Π(s)'s, `projection`)."""
   proj = np.asarray(projection, np.int64)
+  disc = proj if disc_projection is None else np.asarray(disc_projection, np.int64)
   obs = norm(offline.observations).astype(np.float32)
   arrays = dict(
       obs=obs,
@@ -103,7 +107,8 @@ def put_data(offline, expert, projection: np.ndarray, norm: Normalizer, mesh: Me
       not_terminal=(~np.asarray(offline.terminals, bool)).astype(np.float32),
       proj=obs[:, proj],
       init_idx=np.flatnonzero(offline.init_mask).astype(np.int32),
-      expert_proj=norm(expert.observations).astype(np.float32)[:, proj])
+      expert_proj=norm(expert.observations).astype(np.float32)[:, proj],
+      disc_proj=obs[:, disc])
   sharding = NamedSharding(mesh, P())
   return Data(**{k: jax.make_array_from_callback(v.shape, sharding, lambda i, v=v: v[i])
                  for k, v in arrays.items()})
@@ -112,13 +117,15 @@ def put_data(offline, expert, projection: np.ndarray, norm: Normalizer, mesh: Me
 class Trainer:
   """Networks, optimisers and the pure device functions of one configuration.
 
-  `obs_dim`, `act_dim`, `proj_dim`, `num_rows` fix the shapes; `mesh` the devices.
+  `obs_dim`, `act_dim`, `proj_dim`, `num_rows` fix the shapes (`disc_proj_dim`: the discriminator's input, Π(s)'s
+  size unless it sees other columns); `mesh` the devices.
   """
 
   def __init__(self, cfg: DOIConfig, obs_dim: int, act_dim: int, proj_dim: int, num_rows: int,
-               mesh: Mesh):
+               mesh: Mesh, disc_proj_dim: int | None = None):
     self.cfg, self.mesh = cfg, mesh
     self.obs_dim, self.act_dim, self.proj_dim, self.num_rows = obs_dim, act_dim, proj_dim, num_rows
+    self.disc_proj_dim = proj_dim if disc_proj_dim is None else disc_proj_dim
     self.ndev = mesh.devices.size
     if cfg.batch_size % self.ndev:
       from doi_jax.errors import UserError
@@ -316,7 +323,7 @@ class Trainer:
   def init_doi(self, key: jax.Array) -> DOIState:
     cfg = self.cfg
     k1, k2, k3 = jax.random.split(key, 3)
-    d, p = jnp.zeros((1, self.obs_dim)), jnp.zeros((1, self.proj_dim))
+    d, p = jnp.zeros((1, self.obs_dim)), jnp.zeros((1, self.disc_proj_dim))
     mu = jnp.full((cfg.num_skills,), cfg.mu_init, jnp.float32)
     values = self.value_net.init(k1, d)
     if not self.use_disc:
@@ -356,7 +363,7 @@ class Trainer:
     sig = lagrange.sigma(st.mu.params, fixed_sigma)
 
     def disc_rows(i):
-      return discriminator.ensemble_reward(self.disc_net.apply(st.disc.params, data.proj[i]),
+      return discriminator.ensemble_reward(self.disc_net.apply(st.disc.params, data.disc_proj[i]),
                                            self.cfg.disdain_scale)
     disc_rows = self.per_row(disc_rows)
 
@@ -399,7 +406,7 @@ class Trainer:
     # Phase 2 (η, μ fixed): discriminator ensemble and skill policy on η-weighted data.
     def p2_batch(k):
       i = self.sample(k, self.num_rows, cfg.batch_size)
-      return {"obs": data.obs[i], "actions": data.actions[i], "proj": data.proj[i],
+      return {"obs": data.obs[i], "actions": data.actions[i], "proj": data.disc_proj[i],
               "weights": jnp.exp(eta_rows(i))}
 
     def p2_step(carry, batch, key):
@@ -454,9 +461,9 @@ class Trainer:
 
 @functools.lru_cache(maxsize=8)
 def get_trainer(cfg: DOIConfig, obs_dim: int, act_dim: int, proj_dim: int, num_rows: int,
-                mesh: Mesh) -> Trainer:
+                mesh: Mesh, disc_proj_dim: int | None = None) -> Trainer:
   """A Trainer per (config, shapes, mesh), reused within the process with its compiled functions."""
-  return Trainer(cfg, obs_dim, act_dim, proj_dim, num_rows, mesh)
+  return Trainer(cfg, obs_dim, act_dim, proj_dim, num_rows, mesh, disc_proj_dim)
 
 
 def stack(tree: Any, n: int) -> Any:
