@@ -15,6 +15,7 @@ from doi_jax import collect
 from doi_jax.dataset import load_expert, load_offline
 from doi_jax.domino.config import NAMED
 from doi_jax.errors import UserError
+from repo_scripts import load_script
 
 CFG = dataclasses.replace(NAMED["smoke"], env="fake_locomotion", offline_episodes=64)
 
@@ -249,11 +250,7 @@ def test_real_solo12_rows_load_as_a_dataset(tmp_path):
 def test_shipped_set_by_name(collection, tmp_path, monkeypatch):
   # tools/ship_domino_checkpoints.py installs a training folder as a named set (no resume states, a MANIFEST
   # with the command); `domino_checkpoints=NAME` then collects the same files as the folder itself.
-  import importlib.util
-  spec = importlib.util.spec_from_file_location("ship", Path(__file__).resolve().parents[1] / "tools" /
-                                                "ship_domino_checkpoints.py")
-  ship = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(ship)
+  ship = load_script("tools/ship_domino_checkpoints.py")
   shipped = tmp_path / "shipped"
   ship.ship(collection[0], "toy_set", command="doi collect --config smoke", device="cpu", dest=shipped)
   manifest = json.loads((shipped / "toy_set" / "MANIFEST.json").read_text())
@@ -269,21 +266,12 @@ def test_shipped_set_by_name(collection, tmp_path, monkeypatch):
       np.testing.assert_array_equal(a["observations"][()], b["observations"][()])
 
 
-def _obstacle_probe():
-  import importlib.util
-  path = Path(__file__).resolve().parents[1] / "experiments" / "obstacle_geometry.py"
-  spec = importlib.util.spec_from_file_location("obstacle_geometry", path)
-  mod = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(mod)
-  return mod
-
-
 def test_obstacle_probe_runs_the_datas_own_policies(collection):
   """experiments/obstacle_geometry.py --data-policies ITER: the data's DOMINO policies, rebuilt from the offline file's
   config and DATA/training, give back the deterministic expert rows' actions for the expert skill (and not for the
   other skills); an iteration that was not saved is refused by name."""
   out, _, offline, _ = collection
-  probe = _obstacle_probe()
+  probe = load_script("experiments/obstacle_geometry.py")
   rows = np.flatnonzero(offline.infos["is_expert"])[:7]
   assert rows.size == 7
   last = CFG.domino.checkpoint_iters[-1]

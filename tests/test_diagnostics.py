@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from doi_jax.doi.diagnostics import expert_row_ceiling, knn_log_ratio, standardize
 from doi_jax.synthetic import write_synthetic
+from repo_scripts import load_script
 
 
 def test_knn_log_ratio_matches_two_gaussians():
@@ -56,11 +55,7 @@ def test_diagnostics_bad_input():
 
 
 def _study():
-  path = Path(__file__).resolve().parents[1] / "experiments" / "expert_ratio_study.py"
-  spec = importlib.util.spec_from_file_location("expert_ratio_study", path)
-  mod = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(mod)
-  return mod
+  return load_script("experiments/expert_ratio_study.py")
 
 
 def test_expert_ratio_study_writes_every_yardstick(tmp_path):
