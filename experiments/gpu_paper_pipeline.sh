@@ -3,8 +3,9 @@
 #   bash experiments/gpu_paper_pipeline.sh [SECONDS]        (default 540: fits one 10-minute call)
 # Each stage resumes where the previous call stopped (data/ and runs/ are ignored by git, so they
 # stay on a warm machine between calls): doi collect, then doi train (ε ∈ {0, 1, 2, 4}), then
-# doi eval. When the time is up the stage in progress is stopped (its checkpoints keep the work)
-# and what exists so far is packed into $OUT/paper_results.tar.gz (metrics, eval.json,
+# doi eval, then the data's own DOMINO policies at the obstacle boxes (experiments/obstacle_geometry.py
+# --data-policies: can any behaviour in the data pass them more often than π_E?). When the time is
+# up the stage in progress is stopped (its checkpoints keep the work) and what exists so far is packed into $OUT/paper_results.tar.gz (metrics, eval.json,
 # report.md, figures, a few videos; the datasets stay).
 # Environment (optional): CONFIG (paper), DATA (data/$CONFIG), RUN (runs/$CONFIG), and extra
 # options COLLECT_ARGS, TRAIN_ARGS, EVAL_ARGS (word-split), e.g.
@@ -49,10 +50,14 @@ stage collect "$DATA/expert.hdf5" $PY -m doi_jax.cli collect --config "$CONFIG" 
   && stage train "$RUN/ratios.npz" $PY -m doi_jax.cli train --data "$DATA" --config "$CONFIG" \
        --out "$RUN" --epsilon 0 1 2 4 ${TRAIN_ARGS:-} \
   && stage eval "$RUN/report.md" $PY -m doi_jax.cli eval --run "$RUN" --data "$DATA" \
-       --episodes 64 --obstacle-episodes 64 --video-format gif ${EVAL_ARGS:-}
+       --episodes 64 --obstacle-episodes 64 --video-format gif ${EVAL_ARGS:-} \
+  && stage probe "$RUN/obstacle_data_policies.json" $PY experiments/obstacle_geometry.py --run "$RUN" \
+       --data "$DATA" --heights 0.1 --widths 0.3 0.6 --episodes 64 --data-policies -1 \
+       --out "$RUN/obstacle_data_policies.json"
 files=()
 for f in "$DATA/training/metrics.jsonl" "$DATA/collect.json" "$RUN/config.json" "$RUN/metrics.jsonl" \
-         "$RUN/precompute.json" "$RUN/eval.json" "$RUN/report.md" "$RUN/figures"; do
+         "$RUN/precompute.json" "$RUN/eval.json" "$RUN/report.md" "$RUN/figures" \
+         "$RUN/obstacle_data_policies.json"; do
   [ -e "$f" ] && files+=("$f")
 done
 [ -e "$DATA/expert_ratio_study.json" ] && cp "$DATA/expert_ratio_study.json" "$OUT/"

@@ -39,7 +39,7 @@ def main(argv=None) -> int:
   ap.add_argument("--epsilon-index", type=int, default=0, help="which sweep entry's skills run beside π_E")
   ap.add_argument("--data-policies", type=int, default=None, metavar="ITER",
                   help="run the data's DOMINO policies of this checkpoint iteration (DATA/training) instead of the "
-                       "skills")
+                       "skills; -1 = the collection's last checkpoint")
   ap.add_argument("--episodes", type=int, default=32)
   ap.add_argument("--seed", type=int, default=1)
   ap.add_argument("--out", default="obstacle_geometry.json")
@@ -70,14 +70,15 @@ def probe(args) -> int:
   off = load_offline(data_dir / "offline.hdf5")
   settings = evaluate.env_settings(off, data_dir, "solo12_obstacle")
   b = args.episodes
+  it = None
   if args.data_policies is None:
     z = trained.num_skills
     skills = jnp.broadcast_to(jnp.arange(z)[:, None], (z, b))
     apply = lambda o: trained.policy_apply(o, args.epsilon_index, skills)
     names = [f"skill {k}" for k in range(z)]
   else:
-    apply, z = data_policies(off, data_dir, args.data_policies, b)
-    names = [f"data ckpt {args.data_policies} skill {k}" for k in range(z)]
+    apply, z, it = data_policies(off, data_dir, args.data_policies, b)
+    names = [f"data ckpt {it} skill {k}" for k in range(z)]
   p = z + 1  # the skills (or the data's policies), then π_E
 
   def act(obs, key=None):
@@ -102,19 +103,19 @@ def probe(args) -> int:
         rows.append({"height": h, "width": w, "policy": name, "success": float(succ[j].mean()),
                      "fell": float(fell[j].mean()), "final_x_episode0": float(x_end[j])})
       print(f"box {h:g} m high × {w:g} m wide: π_E success {succ[-1].mean():.0%}, "
-            + ("skills " if args.data_policies is None else f"data checkpoint {args.data_policies}'s skills ")
+            + ("skills " if args.data_policies is None else f"data checkpoint {it}'s skills ")
             + " ".join(f"{s:.0%}" for s in succ[:-1].mean(-1)) + f" ({time.time() - t0:.0f} s)", flush=True)
   cfg = env.config
   write_json(Path(args.out), {"run": str(args.run), "epsilon": float(trained.epsilons[args.epsilon_index]),
-                              "data_policies": args.data_policies,
+                              "data_policies": it,
                               "episodes": b, "obstacle_distance": cfg.obstacle_distance,
                               "obstacle_depth": cfg.obstacle_depth, "rows": rows})
   return 0
 
 
 def data_policies(off, data_dir: Path, iteration: int, episodes: int):
-  """`(apply(obs [Z, B, D]) -> actions [Z, B, A], Z)`: the deterministic actions of every skill of the data's DOMINO
-  checkpoint `iteration`, loaded from DATA/training with the networks the data's collection config names."""
+  """`(apply(obs [Z, B, D]) -> actions [Z, B, A], Z, iteration)`: the deterministic actions of every skill of the
+  data's DOMINO checkpoint `iteration` (negative: counted from the collection's last), loaded from DATA/training with the networks the data's collection config names."""
   import json
 
   import jax
@@ -129,12 +130,17 @@ def data_policies(off, data_dir: Path, iteration: int, episodes: int):
   training = data_dir / "training"
   if not (training / "policies").is_dir():
     raise UserError(f"--data-policies: {training}/policies does not exist (the DOMINO checkpoints of the data)")
+  iters = list(cfg.domino.checkpoint_iters)
+  if iteration < 0:
+    if -iteration > len(iters):
+      raise UserError(f"--data-policies {iteration}: the collection has {len(iters)} checkpoints {iters}")
+    iteration = iters[iteration]
   tr = domino.Trainer(domino.make_env(cfg.env, cfg.command, cfg.episode_length), cfg.domino)
   (pol,) = domino.load_policies(tr, training, [iteration])
   z = cfg.domino.num_skills
   skills = jnp.broadcast_to(jnp.arange(z)[:, None], (z, episodes))
   act = jax.vmap(lambda o, s: tr.policy.act(pol["actor"], pol["normalizer"], o, s))
-  return (lambda obs: act(obs, skills)), z
+  return (lambda obs: act(obs, skills)), z, iteration
 
 
 if __name__ == "__main__":

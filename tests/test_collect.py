@@ -276,8 +276,8 @@ def test_obstacle_probe_runs_the_datas_own_policies(collection):
   assert rows.size == 7
   last = CFG.domino.checkpoint_iters[-1]
   assert set(offline.infos["checkpoint"][rows]) == {last}
-  apply, z = probe.data_policies(offline, out, last, rows.size)
-  assert z == CFG.domino.num_skills
+  apply, z, it = probe.data_policies(offline, out, -1, rows.size)  # -1: the last checkpoint
+  assert z == CFG.domino.num_skills and it == last
   obs = np.broadcast_to(offline.observations[rows], (z,) + offline.observations[rows].shape)
   actions = np.asarray(apply(obs))
   assert actions.shape == (z, rows.size, offline.actions.shape[1])
@@ -286,3 +286,5 @@ def test_obstacle_probe_runs_the_datas_own_policies(collection):
   assert all(np.abs(actions[k] - offline.actions[rows]).max() > 1e-3 for k in others)
   with pytest.raises(UserError, match="lacks the checkpoints of iterations"):
     probe.data_policies(offline, out, last + 1, 2)
+  with pytest.raises(UserError, match="has 6 checkpoints"):
+    probe.data_policies(offline, out, -7, 2)
