@@ -65,12 +65,12 @@ class TrainCommand:
   expert_share: Annotated[float | None, tyro.conf.arg(metavar="F")] = None
   """D_E = the states of the fraction F of D_O's episodes with the highest return (instead of an expert file)."""
   projection: Annotated[str | None, tyro.conf.arg(metavar="i,j,k")] = None
-  """Observation columns of Π(s), what the state classifier and the discriminator see, instead of the dataset's
-  `projection` attribute (e.g. 0,1,5 for Solo12's vx, vy, ωz). Recorded in RUN/config.json."""
+  """Observation columns of Π(s), what the state classifier and (unless --disc-projection) the discriminator see,
+  instead of the dataset's `projection` attribute (e.g. 0,1,5 for Solo12's vx, vy, ωz). Recorded in RUN/config.json."""
   disc_projection: Annotated[str | None, tyro.conf.arg(metavar="i,j,k")] = None
-  """Observation columns the discriminator sees, when the skills should differ in something other than Π(s) (the
-  classifier, hence η_E and the KL budget, keeps Π(s)); e.g. 9,10,...,20 for Solo12's joint angles. Default: Π(s).
-  Recorded in RUN/config.json."""
+  """Observation columns the discriminator sees, for skills that differ in something other than Π(s), which the
+  classifier (η_E and the KL budget) keeps; e.g. 9,10,11,12,13,14,15,16,17,18,19,20 for Solo12's joint angles.
+  None: Π(s)'s columns. Recorded in RUN/config.json."""
   config: Literal[tuple(NAMED)] = "default"  # type: ignore[valid-type]
   """Named config whose values are the defaults of the fields below (`default`: 2 CPU cores; `paper`: the paper's scale on a GPU)."""
   progress: bool = True
@@ -160,6 +160,8 @@ def fit_dataset(data: str | os.PathLike, out: str | os.PathLike, config: str | D
   """
   name, cfg = configs.resolve(NAMED, config, overrides)
   cfg.validate()
+  if disc_projection is not None and cfg.variant != "doi":
+    raise UserError(f"--disc-projection: --variant {cfg.variant} has no discriminator; leave the option out")
   check_out_folder(out)  # before the dataset is read: a path through a file fails at once
   maybe_initialize_distributed()
   from doi_jax.dataset import load_pair
@@ -267,6 +269,9 @@ def check_run_dir(run_dir: Path, record: dict) -> bool:
       if k not in raw:
         now["config"].pop(k, None)
         before["config"].pop(k, None)
+  for rec in (now, before):  # no `disc_projection` (any run before the option, or one without it): Π(s)'s columns
+    if isinstance(rec.get("dataset"), dict):
+      rec["dataset"].setdefault("disc_projection", None)
   for part in ("dataset", "expert"):
     if isinstance(before.get(part), dict) and isinstance(now.get(part), dict):
       now[part] = {k: v for k, v in now[part].items() if k in before[part]}
@@ -277,6 +282,10 @@ def check_run_dir(run_dir: Path, record: dict) -> bool:
                   if raw and k not in raw and k not in START_ONLY_FIELDS and cfg_now.get(k) != v]
     hint = (f"; it was recorded before {', '.join(o.split()[0] for o in unrecorded)} existed: to resume it, pass "
             + " ".join(unrecorded)) if unrecorded else ""
+    disc_before = (before.get("dataset") or {}).get("disc_projection")
+    if disc_before != (now.get("dataset") or {}).get("disc_projection"):
+      hint += ("; it ran with --disc-projection " + ",".join(str(i) for i in disc_before) if disc_before
+               else "; it ran without --disc-projection")
     raise UserError(f"--out {str(run_dir)!r} holds another run (config.json differs: "
                     + "; ".join(diffs[:8]) + f"){hint}; choose another --out or repeat that run's options")
   return True

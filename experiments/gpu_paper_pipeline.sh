@@ -5,8 +5,9 @@
 # stay on a warm machine between calls): doi collect, then doi train (ε ∈ {0, 1, 2, 4}), then
 # doi eval, then the data's own DOMINO policies at the obstacle boxes (experiments/obstacle_geometry.py
 # --data-policies: can any behaviour in the data pass them more often than π_E?). When the time is
-# up the stage in progress is stopped (its checkpoints keep the work) and what exists so far is packed into $OUT/paper_results.tar.gz (metrics, eval.json,
-# report.md, figures, a few videos; the datasets stay).
+# up the stage in progress is stopped (its checkpoints keep the work) and what exists so far is
+# packed into $OUT/paper_results.tar.gz (metrics, eval.json, report.md, figures, the probe, a few
+# videos; the datasets stay).
 # Environment (optional): CONFIG (paper), DATA (data/$CONFIG), RUN (runs/$CONFIG), and extra
 # options COLLECT_ARGS, TRAIN_ARGS, EVAL_ARGS (word-split), e.g.
 #   COLLECT_ARGS="--domino.num-iterations 1200 --domino.checkpoint-iters 0 30 60 300 900 1200"
@@ -67,4 +68,4 @@ echo "packed: ${files[*]:-nothing}" | tee -a "$log"
 for v in "$RUN"/videos/*_all_skills.gif; do
   [ -e "$v" ] && [ "$(stat -c %s "$v")" -lt 12000000 ] && { cp "$v" "$OUT/"; echo "copied $v" | tee -a "$log"; break; }
 done
-[ -e "$RUN/report.md" ]  # the exit status says whether the pipeline is complete
+[ -e "$RUN/report.md" ] && [ -e "$RUN/obstacle_data_policies.json" ]  # the exit status: is every stage done?

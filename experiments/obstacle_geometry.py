@@ -1,4 +1,4 @@
-"""Can a policy that walks on flat ground pass the obstacle at all? Success against the box's height and width.
+r"""Can a policy that walks on flat ground pass the obstacle at all? Success against the box's height and width.
 
     python experiments/obstacle_geometry.py --run runs/default --data data/default \
         --heights 0.05 0.1 0.3 0.6 --widths 0.1 0.3 0.6 --episodes 32 --out obstacle_geometry.json
@@ -106,7 +106,8 @@ def probe(args) -> int:
             + ("skills " if args.data_policies is None else f"data checkpoint {it}'s skills ")
             + " ".join(f"{s:.0%}" for s in succ[:-1].mean(-1)) + f" ({time.time() - t0:.0f} s)", flush=True)
   cfg = env.config
-  write_json(Path(args.out), {"run": str(args.run), "epsilon": float(trained.epsilons[args.epsilon_index]),
+  eps = None if it is not None else float(trained.epsilons[args.epsilon_index])  # the data's policies: no ε
+  write_json(Path(args.out), {"run": str(args.run), "epsilon": eps,
                               "data_policies": it,
                               "episodes": b, "obstacle_distance": cfg.obstacle_distance,
                               "obstacle_depth": cfg.obstacle_depth, "rows": rows})
@@ -131,10 +132,10 @@ def data_policies(off, data_dir: Path, iteration: int, episodes: int):
   if not (training / "policies").is_dir():
     raise UserError(f"--data-policies: {training}/policies does not exist (the DOMINO checkpoints of the data)")
   iters = list(cfg.domino.checkpoint_iters)
-  if iteration < 0:
-    if -iteration > len(iters):
-      raise UserError(f"--data-policies {iteration}: the collection has {len(iters)} checkpoints {iters}")
-    iteration = iters[iteration]
+  if iteration not in iters and not -len(iters) <= iteration < 0:
+    raise UserError(f"--data-policies {iteration}: the collection has {len(iters)} checkpoints, of iterations "
+                    f"{iters} (or count from the last: -1 … -{len(iters)})")
+  iteration = iters[iteration] if iteration < 0 else iteration
   tr = domino.Trainer(domino.make_env(cfg.env, cfg.command, cfg.episode_length), cfg.domino)
   (pol,) = domino.load_policies(tr, training, [iteration])
   z = cfg.domino.num_skills

@@ -284,7 +284,6 @@ def test_obstacle_probe_runs_the_datas_own_policies(collection):
   np.testing.assert_allclose(actions[CFG.expert_skill], offline.actions[rows], atol=1e-5)
   others = [k for k in range(z) if k != CFG.expert_skill]
   assert all(np.abs(actions[k] - offline.actions[rows]).max() > 1e-3 for k in others)
-  with pytest.raises(UserError, match="lacks the checkpoints of iterations"):
-    probe.data_policies(offline, out, last + 1, 2)
-  with pytest.raises(UserError, match="has 6 checkpoints"):
-    probe.data_policies(offline, out, -7, 2)
+  for bad in (last + 1, -7):
+    with pytest.raises(UserError, match=rf"--data-policies {bad}: the collection has 6 checkpoints"):
+      probe.data_policies(offline, out, bad, 2)

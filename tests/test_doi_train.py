@@ -287,9 +287,16 @@ def test_disc_projection_option_gives_the_discriminator_its_own_columns(data_dir
              if "kernel" in jax.tree_util.keystr(path)]
   assert kernels[0].shape[-2] == 3  # [E, members, 3, hidden] (or without the members axis): the 3 columns
   assert "--disc-projection 0,1,3" in train_command(run, rec)
-  with pytest.raises(UserError, match="another run.*disc_projection"):
+  with pytest.raises(UserError, match="another run.*disc_projection.*it ran with --disc-projection 0,1,3"):
     train.main(["--data", str(data_dir), "--out", str(run), *TINY])
   assert cli_main(["train", "--data", str(data_dir), "--out", str(run), *TINY, "--disc-projection", "0,1,3"]) == 0
+  plain = tmp_path / "plain"  # a run without the option is not resumed with it either
+  assert cli_main(["train", "--data", str(data_dir), "--out", str(plain), *TINY]) == 0
+  with pytest.raises(UserError, match="another run.*disc_projection.*it ran without --disc-projection"):
+    train.main(["--data", str(data_dir), "--out", str(plain), *TINY, "--disc-projection", "0,1,3"])
+  with pytest.raises(UserError, match="--disc-projection: --variant smodice-dagger has no discriminator"):
+    train.main(["--data", str(data_dir), "--out", str(tmp_path / "sd"), *TINY, "--variant", "smodice-dagger",
+                "--disc-projection", "0,1,3"])
 
 
 def test_fixed_sigma_below_the_learned_range_is_refused_under_expert_kl():
