@@ -65,11 +65,11 @@ class TrainCommand:
   expert_share: Annotated[float | None, tyro.conf.arg(metavar="F")] = None
   """D_E = the states of the fraction F of D_O's episodes with the highest return (instead of an expert file)."""
   projection: Annotated[str | None, tyro.conf.arg(metavar="i,j,k")] = None
-  """Observation columns of Π(s), what the state classifier and (unless --disc-projection) the discriminator see,
-  instead of the dataset's `projection` attribute (e.g. 0,1,5 for Solo12's vx, vy, ωz). Recorded in RUN/config.json."""
+  """Observation columns of Π(s), what the state classifier and (unless --disc-projection) the discriminator see.
+  None: the dataset's `projection` attribute (e.g. 0,1,5 for Solo12's vx, vy, ωz). Recorded in RUN/config.json."""
   disc_projection: Annotated[str | None, tyro.conf.arg(metavar="i,j,k")] = None
-  """Observation columns the discriminator sees, for skills that differ in something other than Π(s), which the
-  classifier (η_E and the KL budget) keeps; e.g. 9,10,11,12,13,14,15,16,17,18,19,20 for Solo12's joint angles.
+  """Observation columns the discriminator sees, for skills that differ in something other than Π(s).
+  The classifier (η_E and the KL budget) keeps Π(s). E.g. 9,10,11,12,13,14,15,16,17,18,19,20: Solo12's joint angles.
   None: Π(s)'s columns. Recorded in RUN/config.json."""
   config: Literal[tuple(NAMED)] = "default"  # type: ignore[valid-type]
   """Named config whose values are the defaults of the fields below (`default`: 2 CPU cores; `paper`: the paper's scale on a GPU)."""
