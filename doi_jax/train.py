@@ -175,11 +175,16 @@ def fit_dataset(data: str | os.PathLike, out: str | os.PathLike, config: str | D
              expert_source={"expert": None if expert is None else str(expert), "expert_share": expert_share})
 
 
+def _columns(offline, columns: str | Sequence[int], option: str) -> list[int]:
+  """Observation columns given as "0,1,5" or a sequence, checked against `offline`; UserError naming `option`."""
+  from doi_jax.external_data import parse_projection
+  text = columns if isinstance(columns, str) else ",".join(str(int(i)) for i in columns)
+  return parse_projection(text, offline.obs_dim, what=option)
+
+
 def with_projection(offline, projection: str | Sequence[int]):
   """`offline` with Π(s) = these observation columns ("0,1,5" or a sequence); UserError naming --projection."""
-  from doi_jax.external_data import parse_projection
-  text = projection if isinstance(projection, str) else ",".join(str(int(i)) for i in projection)
-  proj = parse_projection(text, offline.obs_dim, what="--projection")
+  proj = _columns(offline, projection, "--projection")
   attrs = {**offline.attrs, "projection_option": proj}
   return dataclasses.replace(offline, projection=np.asarray(proj, np.int32), attrs=attrs)
 
@@ -187,9 +192,7 @@ def with_projection(offline, projection: str | Sequence[int]):
 def with_disc_projection(offline, columns: str | Sequence[int]):
   """`offline` whose discriminator sees these observation columns (attrs["disc_projection_option"]); UserError naming
   --disc-projection."""
-  from doi_jax.external_data import parse_projection
-  text = columns if isinstance(columns, str) else ",".join(str(int(i)) for i in columns)
-  cols = parse_projection(text, offline.obs_dim, what="--disc-projection")
+  cols = _columns(offline, columns, "--disc-projection")
   return dataclasses.replace(offline, attrs={**offline.attrs, "disc_projection_option": cols})
 
 

@@ -98,7 +98,6 @@ def put_data(offline, expert, projection: np.ndarray, norm: Normalizer, mesh: Me
   """numpy dataset -> `Data` replicated on the mesh (works across hosts: built per shard). `disc_projection`: the
   observation columns the discriminator sees (None: Π(s)'s, `projection`)."""
   proj = np.asarray(projection, np.int64)
-  disc = proj if disc_projection is None else np.asarray(disc_projection, np.int64)
   obs = norm(offline.observations).astype(np.float32)
   arrays = dict(
       obs=obs,
@@ -107,11 +106,13 @@ def put_data(offline, expert, projection: np.ndarray, norm: Normalizer, mesh: Me
       not_terminal=(~np.asarray(offline.terminals, bool)).astype(np.float32),
       proj=obs[:, proj],
       init_idx=np.flatnonzero(offline.init_mask).astype(np.int32),
-      expert_proj=norm(expert.observations).astype(np.float32)[:, proj],
-      disc_proj=obs[:, disc])
+      expert_proj=norm(expert.observations).astype(np.float32)[:, proj])
+  if disc_projection is not None:
+    arrays["disc_proj"] = obs[:, np.asarray(disc_projection, np.int64)]
   sharding = NamedSharding(mesh, P())
-  return Data(**{k: jax.make_array_from_callback(v.shape, sharding, lambda i, v=v: v[i])
-                 for k, v in arrays.items()})
+  dev = {k: jax.make_array_from_callback(v.shape, sharding, lambda i, v=v: v[i]) for k, v in arrays.items()}
+  dev.setdefault("disc_proj", dev["proj"])  # the discriminator sees Π(s): the same device buffer
+  return Data(**dev)
 
 
 class Trainer:

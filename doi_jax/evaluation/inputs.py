@@ -142,8 +142,8 @@ def train_command(run: Path, config: dict) -> str | None:
     parts.append(f"--expert-share {expert['share']:g}")
   if config.get("projection_option"):
     parts.append("--projection " + ",".join(str(i) for i in config["projection_option"]))
-  disc = (config.get("dataset") or {}).get("disc_projection") if isinstance(config.get("dataset"), dict) else None
-  if disc:
+  dataset = config.get("dataset") if isinstance(config.get("dataset"), dict) else {}
+  if disc := dataset.get("disc_projection"):
     parts.append("--disc-projection " + ",".join(str(i) for i in disc))
   parts += [f"--config {shlex.quote(name)}", f"--out {shlex.quote(str(run))}"]
   base = configs.to_dict(NAMED[name]) if name in NAMED else {}
