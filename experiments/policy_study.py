@@ -8,8 +8,9 @@ Each *variant* is a set of BC weights over D_O (plus, optionally, a pre-compute 
 observation mask); every variant's policy is trained with the config's `expert_policy_steps`
 (× `--bc-steps-scale`) of weighted BC — all variants at once (vmapped, common batches) — and
 rolled out in the data's env (deterministic actions, and sampled with `--sampled`). Printed and
-written (JSON, atomically) per variant: mean |vx − 1|, return and its % of the data expert's
-return (same env settings), fall rate; per weighting: the effective sample size (Σw)²/Σw² as a
+written (JSON, atomically) per variant: mean |vx − 1| (envs with a velocity command; null otherwise),
+return and its % of the data expert's return (same env settings), the D4RL normalised score (data with
+reference returns, e.g. `doi collect --env halfcheetah`), fall rate; per weighting: the effective sample size (Σw)²/Σw² as a
 share of the rows, and the weight share of each `infos/checkpoint` group on all rows, on rows
 with t = 0, on rows with t < 10 and on every row at the rest state (observation within the cloud of
 the episode starts, any t): who is imitated at the rest state every episode starts in.
@@ -138,6 +139,7 @@ def study(args, variants) -> int:
   import jax.numpy as jnp
   from doi_jax import configs, evaluate
   from doi_jax.dataset import load_pair
+  from doi_jax.evaluation.inputs import reference_returns
   from doi_jax.doi.config import NAMED
   from doi_jax.doi.networks import tanh_gaussian_sample
   from doi_jax.doi.trainer import Normalizer, Trainer, make_mesh, put_data
@@ -233,8 +235,9 @@ def study(args, variants) -> int:
   print(f"weighted BC: {len(variants)} variants × {steps} steps in {time.time() - t0:.0f} s", flush=True)
 
   # --- rollouts -------------------------------------------------------------------------------------------
-  settings = evaluate.env_settings(off, data_dir)
-  env = evaluate.make_env(off.env_name or evaluate.DEFAULT_ENV, settings, 0)
+  env_name = off.env_name or evaluate.DEFAULT_ENV
+  settings = evaluate.env_settings(off, data_dir, env_name)  # only the fields this env takes (D4RL: no command)
+  env = evaluate.make_env(env_name, settings, 0)
   num_steps = int(getattr(env.config, "episode_length", 250))
   b, p = args.episodes, len(variants)
   mean_j, std_j = jnp.asarray(norm.mean), jnp.asarray(norm.std)
@@ -250,6 +253,7 @@ def study(args, variants) -> int:
 
   data_ret = evaluate.data_expert_return(off)
   ref = data_ret["mean"] if data_ret else None
+  scores = reference_returns(off, data_dir)  # D4RL data: the normalised score's random and expert returns
   modes = ["mean"] + (["sampled"] if args.sampled else [])
   for mode in modes:
     t0 = time.time()
@@ -258,12 +262,18 @@ def study(args, variants) -> int:
     print(f"rollouts ({mode} actions): {p} variants × {b} episodes × {num_steps} steps in {time.time() - t0:.0f} s",
           flush=True)
     for j, v in enumerate(variants):
-      r = {k: float(np.mean(res[k][j])) for k in ("return", "vel_err", "fell", "length")}
+      # vel_err exists only for envs with a velocity command (Solo12); a D4RL env has none
+      r = {k: float(np.mean(res[k][j])) if k in res else None for k in ("return", "vel_err", "fell", "length")}
       r["return_pct_data_expert"] = None if not ref else 100.0 * r["return"] / ref
+      r["normalised_score"] = None if not scores else (
+          100.0 * (r["return"] - scores["random"]) / (scores["expert"] - scores["random"]))
       v.setdefault("online", {})[mode] = r
-  print(f"\ndata expert return: {ref if ref is None else round(ref, 1)}")
+  print(f"\ndata expert return: {ref if ref is None else round(ref, 1)}" + (
+      f"; normalised score = 100 (R - {scores['random']:.1f}) / ({scores['expert']:.1f} - {scores['random']:.1f})"
+      if scores else ""))
   print(f"{'variant':24s} {'ESS':>6s} {'w@t0 last2':>10s} {'w@rest last2':>12s} " + " ".join(
-      f"{m + ' |vx-1|':>14s} {m + ' %exp':>12s} {'fall':>5s}" for m in modes))
+      f"{m + ' |vx-1|':>14s} {m + ' %exp':>12s} {'fall':>5s}" + (f" {m + ' score':>12s}" if scores else "")
+      for m in modes))
   for j, v in enumerate(variants):
     wr = v["weight_report"]
     late = (sum(wr["checkpoint_share_t0"].get(int(c), 0.0) for c in last_two)
@@ -274,7 +284,10 @@ def study(args, variants) -> int:
     for m in modes:
       o = v["online"][m]
       pct = float("nan") if o["return_pct_data_expert"] is None else o["return_pct_data_expert"]
-      line += f"{o['vel_err']:14.3f} {pct:12.1f} {o['fell']:5.2f} "
+      vel = float("nan") if o["vel_err"] is None else o["vel_err"]
+      line += f"{vel:14.3f} {pct:12.1f} {o['fell']:5.2f} "
+      if scores:
+        line += f"{o['normalised_score']:12.1f} "
     print(line)
     v["bc_loss_first_last"] = [float(loss[0, j]), float(loss[-1, j])]
     results["variants"].append(v)

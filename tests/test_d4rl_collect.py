@@ -25,6 +25,7 @@ from doi_jax import collect
 from doi_jax.collection import d4rl, ppo_expert
 from doi_jax.dataset import load_pair
 from doi_jax.errors import UserError
+from repo_scripts import ROOT
 
 ENV = "walker2d"
 SMOKE = d4rl.named("d4rl_smoke", ENV)
@@ -218,6 +219,27 @@ def test_reference_returns_are_recorded(collection):
   assert meta["provenance"]["package"] == "doi-jax" and meta["recipe"] == "mixture"
   assert res["ppo"]["total_steps"] == ppo_expert.planned_steps(SMOKE.ppo)["total"]
   assert "overridden here" in res["ppo"]["hyperparameter_source"]  # the smoke config is not Brax's settings
+
+
+def test_policy_study_runs_on_d4rl_data_and_reports_the_normalised_score(collection, tmp_path):
+  # experiments/policy_study.py on a D4RL env: only the env settings the env takes (no velocity command, no domain
+  # randomisation), no |vx - 1| (null), and the normalised score from the data's reference returns.
+  root, _ = collection
+  out = tmp_path / "study.json"
+  env = dict(os.environ, JAX_PLATFORMS="cpu", XLA_FLAGS=FAST_XLA)
+  r = subprocess.run([sys.executable, str(ROOT / "experiments" / "policy_study.py"), "--data", str(root / "mixture"),
+                      "--variants", "eta", "expert_rows", "--episodes", "2", "--out", str(out),
+                      "--classifier-steps", "3", "--expert-value-steps", "3", "--expert-policy-steps", "3",
+                      "--batch-size", "16"], env=env, capture_output=True, text=True, timeout=600)
+  assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
+  ref = _results(root / "mixture")["reference_returns"]
+  study = json.loads(out.read_text())
+  assert [v["name"] for v in study["variants"]] == ["eta", "expert_rows"]
+  for v in study["variants"]:
+    o = v["online"]["mean"]
+    assert o["vel_err"] is None and 0 < o["length"] <= T
+    assert o["normalised_score"] == pytest.approx(100 * (o["return"] - ref["random"]) / (ref["expert"] - ref["random"]))
+  assert "normalised score = 100 (R - " in r.stdout
 
 
 def test_recollection_from_saved_ppo_params_gives_identical_bytes(collection):
