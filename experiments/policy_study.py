@@ -119,6 +119,8 @@ def main(argv=None) -> int:
   ap.add_argument("--bc-steps-scale", type=float, default=1.0, help="× the config's expert_policy_steps")
   ap.add_argument("--sampled", action="store_true", help="also roll out with sampled (not mean) actions")
   ap.add_argument("--seed", type=int, default=0)
+  ap.add_argument("--projection", default=None, metavar="i,j,k",
+                  help="observation columns of Π(s), what the state classifier sees (default: the data's attribute)")
   ap.add_argument("--out", default="policy_study.json")
   args, overrides = ap.parse_known_args(argv)
   args.overrides = overrides  # any DOI config field, e.g. --policy-hidden 256 256 --batch-size 512
@@ -146,6 +148,9 @@ def study(args, variants) -> int:
 
   data_dir = Path(args.data)
   off, ex = load_pair(data_dir)
+  if args.projection is not None:  # the classifier's Π(s), as `doi train --projection` sets it
+    from doi_jax.train import with_projection
+    off = with_projection(off, args.projection)
   infos = off.infos
   is_exp = np.asarray(infos["is_expert"]).astype(bool) if "is_expert" in infos else None
   ckpt = np.asarray(infos["checkpoint"]).astype(np.int64) if "checkpoint" in infos else None
@@ -165,6 +170,7 @@ def study(args, variants) -> int:
   t_row = episode_steps(np.asarray(off.init_mask, bool))
   at_rest = rest_rows(np.asarray(off.observations, np.float64), t_row)
   results = {"data": str(data_dir), "config": args.config, "overrides": args.overrides, "rows": int(off.num_rows),
+             "projection": [int(i) for i in off.projection],
              "episodes": args.episodes, "variants": []}
 
   # --- weights: one pre-compute per distinct (λ_gp, V_E steps) setting --------------------------------------

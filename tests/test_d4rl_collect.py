@@ -25,7 +25,7 @@ from doi_jax import collect
 from doi_jax.collection import d4rl, ppo_expert
 from doi_jax.dataset import load_pair
 from doi_jax.errors import UserError
-from repo_scripts import ROOT
+from repo_scripts import ROOT, load_script
 
 ENV = "walker2d"
 SMOKE = d4rl.named("d4rl_smoke", ENV)
@@ -230,16 +230,27 @@ def test_policy_study_runs_on_d4rl_data_and_reports_the_normalised_score(collect
   r = subprocess.run([sys.executable, str(ROOT / "experiments" / "policy_study.py"), "--data", str(root / "mixture"),
                       "--variants", "eta", "expert_rows", "--episodes", "2", "--out", str(out),
                       "--classifier-steps", "3", "--expert-value-steps", "3", "--expert-policy-steps", "3",
-                      "--batch-size", "16"], env=env, capture_output=True, text=True, timeout=600)
+                      "--batch-size", "16", "--projection", "8,0"], env=env, capture_output=True, text=True,
+                     timeout=600)
   assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
   ref = _results(root / "mixture")["reference_returns"]
   study = json.loads(out.read_text())
-  assert [v["name"] for v in study["variants"]] == ["eta", "expert_rows"]
+  assert [v["name"] for v in study["variants"]] == ["eta", "expert_rows"] and study["projection"] == [8, 0]
   for v in study["variants"]:
     o = v["online"]["mean"]
     assert o["vel_err"] is None and 0 < o["length"] <= T
     assert o["normalised_score"] == pytest.approx(100 * (o["return"] - ref["random"]) / (ref["expert"] - ref["random"]))
   assert "normalised score = 100 (R - " in r.stdout
+
+
+def test_policy_study_refuses_a_bad_projection(collection, tmp_path, capsys):
+  root, _ = collection
+  out = tmp_path / "study.json"
+  rc = load_script("experiments/policy_study.py").main(
+      ["--data", str(root / "mixture"), "--projection", "0,99", "--out", str(out)])
+  assert rc == 2 and not out.exists()
+  err = capsys.readouterr().err
+  assert "--projection" in err and "99" in err
 
 
 def test_recollection_from_saved_ppo_params_gives_identical_bytes(collection):
