@@ -142,6 +142,8 @@ def study(args, variants) -> int:
   from doi_jax import configs, evaluate
   from doi_jax.dataset import load_pair
   from doi_jax.evaluation.inputs import reference_returns
+  from doi_jax.evaluation.summaries import normalized_score
+  from doi_jax.metrics import mean_ci95
   from doi_jax.doi.config import NAMED
   from doi_jax.doi.networks import tanh_gaussian_sample
   from doi_jax.doi.trainer import Normalizer, Trainer, make_mesh, put_data
@@ -271,8 +273,8 @@ def study(args, variants) -> int:
       # vel_err exists only for envs with a velocity command (Solo12); a D4RL env has none
       r = {k: float(np.mean(res[k][j])) if k in res else None for k in ("return", "vel_err", "fell", "length")}
       r["return_pct_data_expert"] = None if not ref else 100.0 * r["return"] / ref
-      r["normalised_score"] = None if not scores else (
-          100.0 * (r["return"] - scores["random"]) / (scores["expert"] - scores["random"]))
+      score = normalized_score(mean_ci95(res["return"][j]), scores)  # None without reference returns
+      r["normalised_score"] = None if score is None else score["mean"]
       v.setdefault("online", {})[mode] = r
   print(f"\ndata expert return: {ref if ref is None else round(ref, 1)}" + (
       f"; normalised score = 100 (R - {scores['random']:.1f}) / ({scores['expert']:.1f} - {scores['random']:.1f})"
