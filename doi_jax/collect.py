@@ -267,14 +267,15 @@ def rows_of_chunk(rows: dict, spec: np.ndarray, valid: int, ckpt_iters) -> dict[
 
 
 def _projection_and_names(env_name: str):
-  """Π(s) indices and observation names of a registered env, from the env registry (`fake*` test envs: [0, 1, 5])."""
+  """The projection attributes (`envs.projection_attrs`) and observation names of a registered env, from the env
+  registry (`fake*` test envs: Π(s) = [0, 1, 5])."""
   import envs
   if env_name not in envs.names():
     if not env_name.startswith("fake"):
       raise UserError(f"unknown env {env_name!r}; known: {', '.join(envs.names())}")
-    return [0, 1, 5], None
+    return {"projection": [0, 1, 5]}, None
   names = envs.observation_names(env_name)
-  return list(envs.projection(env_name)), None if names is None else list(names)
+  return envs.projection_attrs(env_name), None if names is None else list(names)
 
 
 def write_file(path: Path, which: int, specs: np.ndarray, chunk_fn, actors, norms, cfg, attrs: dict,
@@ -404,7 +405,7 @@ def collect(cfg, out, force: bool = False, progress: bool = True, *, stop_traini
     projection, names = _projection_and_names(cfg.env)
     for which, name in todo:
       kind = name.split(".")[0]
-      attrs = {"env": cfg.env, "projection": projection, "seed": cfg.seed, "kind": kind,
+      attrs = {"env": cfg.env, **projection, "seed": cfg.seed, "kind": kind,
                "config": json.dumps(configs.to_dict(cfg), sort_keys=True),
                "checkpoint_iters": list(cfg.domino.checkpoint_iters), "num_skills": cfg.domino.num_skills,
                "episode_length": cfg.episode_length, "command": json.dumps(list(cfg.command))}

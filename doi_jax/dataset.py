@@ -11,8 +11,9 @@ dataset, N rows = N transitions in episode order.
   timeouts           bool    [N]      offline: required (bootstrap; next row starts an episode)
   infos/<name>       [N, ...]         optional extras (skill, checkpoint, is_expert, qpos, ...)
 
-File attributes: `env`, `projection` (observation indices of Π(s); absent = identity),
-`obs_names`, `format_version`, and free-form extras.
+File attributes: `env`, `projection` (observation indices of Π(s), what the state classifier sees; absent =
+identity), `disc_projection` (the observation indices the discriminator sees; absent = Π(s)'s), `obs_names`,
+`format_version`, and free-form extras.
 
 `load_offline` / `load_expert` / `load_pair` also take real D4RL files and Minari dataset folders
 as they are: a file without `format_version` or a folder is converted in memory by
@@ -179,21 +180,28 @@ def _read_infos(f, path: str, n: int) -> dict[str, np.ndarray]:
   return infos
 
 
-def _projection(attrs: Mapping[str, Any], path: str, obs_dim: int) -> np.ndarray | None:
-  if "projection" not in attrs:
+def _projection(attrs: Mapping[str, Any], path: str, obs_dim: int, key: str = "projection") -> np.ndarray | None:
+  """The attribute `key` (`projection` or `disc_projection`) as validated observation indices, None if absent."""
+  if key not in attrs:
     return None
-  proj = np.asarray(attrs["projection"])
+  proj = np.asarray(attrs[key])
   if proj.ndim == 0:
     proj = proj[None]
   if proj.ndim != 1 or proj.size == 0 or proj.dtype.kind not in "iu":
-    raise UserError(f"{path}: attribute 'projection' must be a non-empty list of integer observation "
-                    f"indices, got {attrs['projection']!r}")
+    raise UserError(f"{path}: attribute {key!r} must be a non-empty list of integer observation "
+                    f"indices, got {attrs[key]!r}")
   if proj.min() < 0 or proj.max() >= obs_dim:
-    raise UserError(f"{path}: attribute 'projection' has indices out of range: {proj.tolist()} "
+    raise UserError(f"{path}: attribute {key!r} has indices out of range: {proj.tolist()} "
                     f"(observations have {obs_dim} columns)")
   if len(set(proj.tolist())) != proj.size:
-    raise UserError(f"{path}: attribute 'projection' repeats indices: {proj.tolist()}")
+    raise UserError(f"{path}: attribute {key!r} repeats indices: {proj.tolist()}")
   return proj.astype(np.int32)
+
+
+def disc_projection_attr(offline: OfflineData) -> np.ndarray | None:
+  """The file's `disc_projection` attribute (the columns the discriminator sees, validated on load), or None."""
+  cols = offline.attrs.get("disc_projection")
+  return None if cols is None else np.atleast_1d(np.asarray(cols)).astype(np.int32)
 
 
 def _resolve(path: str | os.PathLike) -> str:
@@ -246,6 +254,7 @@ def _offline_from(f, path: str) -> OfflineData:
   infos = _read_infos(f, path, n)
   attrs = {k: _attr_value(v) for k, v in f.attrs.items()}
   proj = _projection(attrs, path, d)
+  _projection(attrs, path, d, "disc_projection")
   return OfflineData(
       path=path, observations=obs, actions=np.clip(actions, -1.0, 1.0), next_observations=next_obs,
       terminals=terminals, timeouts=timeouts, init_mask=episode_starts(terminals, timeouts),
@@ -280,6 +289,10 @@ def _expert_from(f, path: str, offline: OfflineData) -> ExpertData:
   if proj is not None and not np.array_equal(proj, offline.projection):
     raise UserError(f"{path}: attribute 'projection' {proj.tolist()} does not match the offline dataset's "
                     f"{offline.projection.tolist()}")
+  disc, disc_offline = _projection(attrs, path, obs.shape[1], "disc_projection"), disc_projection_attr(offline)
+  if disc is not None and (disc_offline is None or not np.array_equal(disc, disc_offline)):
+    raise UserError(f"{path}: attribute 'disc_projection' {disc.tolist()} does not match the offline dataset's "
+                    f"{'(none)' if disc_offline is None else disc_offline.tolist()}")
   return ExpertData(path=path, observations=obs, infos=infos, attrs=attrs)
 
 

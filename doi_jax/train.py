@@ -65,12 +65,14 @@ class TrainCommand:
   expert_share: Annotated[float | None, tyro.conf.arg(metavar="F")] = None
   """D_E = the states of the fraction F of D_O's episodes with the highest return (instead of an expert file)."""
   projection: Annotated[str | None, tyro.conf.arg(metavar="i,j,k")] = None
-  """Observation columns of Π(s), what the state classifier and (unless --disc-projection) the discriminator see.
-  None: the dataset's `projection` attribute (e.g. 0,1,5 for Solo12's vx, vy, ωz). Recorded in RUN/config.json."""
+  """Observation columns of Π(s), what the state classifier and (unless --disc-projection or the dataset's
+  `disc_projection` attribute) the discriminator see. None: the dataset's `projection` attribute (e.g. 0,1,5 for
+  Solo12's vx, vy, ωz; the whole observation for the D4RL envs). Recorded in RUN/config.json."""
   disc_projection: Annotated[str | None, tyro.conf.arg(metavar="i,j,k")] = None
   """Observation columns the discriminator sees, for skills that differ in something other than Π(s).
   The classifier (η_E and the KL budget) keeps Π(s). E.g. 9,10,11,12,13,14,15,16,17,18,19,20: Solo12's joint angles.
-  None: Π(s)'s columns. Recorded in RUN/config.json."""
+  None: the dataset's `disc_projection` attribute (the D4RL envs': x velocity, torso height and pitch), else Π(s)'s
+  columns. Recorded in RUN/config.json."""
   config: Literal[tuple(NAMED)] = "default"  # type: ignore[valid-type]
   """Named config whose values are the defaults of the fields below (`default`: 2 CPU cores; `paper`: the paper's scale on a GPU)."""
   progress: bool = True
@@ -197,9 +199,11 @@ def with_disc_projection(offline, columns: str | Sequence[int]):
 
 
 def disc_projection_of(offline) -> np.ndarray | None:
-  """The discriminator's observation columns when they are not Π(s)'s (`with_disc_projection`), else None."""
+  """The discriminator's observation columns when they are not Π(s)'s, else None: `with_disc_projection`'s
+  (`--disc-projection`), else the dataset's `disc_projection` attribute."""
+  from doi_jax.dataset import disc_projection_attr
   cols = offline.attrs.get("disc_projection_option")
-  return None if cols is None else np.asarray(cols, np.int32)
+  return disc_projection_attr(offline) if cols is None else np.asarray(cols, np.int32)
 
 
 def run_record(cfg: DOIConfig, offline, config_name: str | None, data_dir: str | None, expert=None,

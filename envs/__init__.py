@@ -2,7 +2,9 @@
 
     envs.make(name, **overrides)          the env `name` with its config fields overridden
     envs.names()  (or envs.NAMES)         registered names, in registration order
-    envs.projection(name)                 observation indices the DOI classifier / discriminator sees, or None
+    envs.projection(name)                 observation indices of Π(s), what the DOI classifier sees, or None
+    envs.disc_projection(name)            observation indices the DOI discriminator sees (None: Π(s)'s)
+    envs.projection_attrs(name)           both, as the dataset attributes `doi collect` writes
     envs.observation_names(name)          one name per observation entry, or None
     envs.render_fn(name)                  `fn(qpos [T, nq], height=, width=, **scene) -> uint8[T, H, W, 3]`, or None
     envs.config_fields(name)              the override names `make` accepts (None: not known in advance)
@@ -34,6 +36,7 @@ class EnvSpec:
   factory: Callable[..., Any]
   """`factory(**overrides) -> brax.envs.base.Env`."""
   projection: Lazy = None
+  disc_projection: Lazy = None
   obs_names: Lazy = None
   render: Callable[..., Any] | None = None
   description: str = ""
@@ -43,8 +46,8 @@ class EnvSpec:
 _REGISTRY: dict[str, EnvSpec] = {}
 
 
-def register(name: str, factory: Callable[..., Any], *, projection: Lazy = None, obs_names: Lazy = None,
-             render: Callable[..., Any] | None = None, description: str = "", fields: Lazy = None,
+def register(name: str, factory: Callable[..., Any], *, projection: Lazy = None, disc_projection: Lazy = None,
+             obs_names: Lazy = None, render: Callable[..., Any] | None = None, description: str = "", fields: Lazy = None,
              replace: bool = False) -> EnvSpec:
   """Registers `factory` under `name`, so that `envs.make(name, **overrides)` returns `factory(**overrides)`.
 
@@ -52,8 +55,13 @@ def register(name: str, factory: Callable[..., Any], *, projection: Lazy = None,
     `info["truncation"]` 1 on time-out, as the built-in envs). A factory without `**kwargs` gets a UserError naming
     the field for an override it has no parameter for; one with `**kwargs` checks its overrides itself (raise
     UserError for bad ones).
-  projection: the observation indices the DOI classifier / discriminator sees (ints), or a zero-argument callable
-    returning them (so that registering does not import the env's module).
+  projection: Π(s), the observation indices the DOI state classifier (and, without `disc_projection`, the
+    discriminator) sees (ints), or a zero-argument callable returning them (so that registering does not import
+    the env's module). `doi collect` writes it as the datasets' `projection` attribute.
+  disc_projection: the observation indices the DOI discriminator sees, when not Π(s)'s (ints or a callable);
+    written as the datasets' `disc_projection` attribute. E.g. the whole observation for the classifier, which must
+    tell the expert's states from the rest, and a few task-level quantities for the discriminator, which defines
+    what makes skills differ.
   obs_names: one name per observation entry (or a callable returning them).
   render: `fn(qpos [T, nq], height=240, width=320, **scene) -> uint8[T, H, W, 3]` for videos.
   fields: the override names the factory accepts (or a callable returning them), for `config_fields`; default:
@@ -70,14 +78,18 @@ def register(name: str, factory: Callable[..., Any], *, projection: Lazy = None,
     raise UserError(f"envs.register({name!r}): render must be callable or None")
   spec_ = EnvSpec(name=name, factory=factory,
                   projection=projection if projection is None or callable(projection) else tuple(projection),
+                  disc_projection=(disc_projection if disc_projection is None or callable(disc_projection)
+                                   else tuple(disc_projection)),
                   obs_names=obs_names if obs_names is None or callable(obs_names) else tuple(obs_names),
                   render=render, description=description,
                   fields=fields if fields is None or callable(fields) else tuple(fields))
   proj = None if callable(projection) else _check_projection(name, spec_.projection)
+  disc = None if callable(disc_projection) else _check_projection(name, spec_.disc_projection, "disc_projection")
   obs = None if callable(obs_names) else _check_obs_names(name, spec_.obs_names)
-  if proj is not None and obs is not None and proj and max(proj) >= len(obs):
-    raise UserError(f"envs.register({name!r}): projection index {max(proj)} is out of range for "
-                    f"{len(obs)} observation names")
+  for what, cols in (("projection", proj), ("disc_projection", disc)):
+    if cols and obs is not None and max(cols) >= len(obs):
+      raise UserError(f"envs.register({name!r}): {what} index {max(cols)} is out of range for "
+                      f"{len(obs)} observation names")
   _REGISTRY[name] = spec_
   return spec_
 
@@ -119,9 +131,27 @@ def make(name: str, /, **overrides: Any):
 
 
 def projection(name: str) -> list[int] | None:
-  """The observation indices of env `name` that the DOI classifier / discriminator sees (None if not registered)."""
+  """Π(s) of env `name`: the observation indices that the DOI classifier sees (None if not registered)."""
   s = spec(name)
   return None if s.projection is None else list(_check_projection(name, _resolve(s.projection)))
+
+
+def disc_projection(name: str) -> list[int] | None:
+  """The observation indices of env `name` that the DOI discriminator sees, or None: Π(s)'s (`projection`)."""
+  s = spec(name)
+  return (None if s.disc_projection is None
+          else list(_check_projection(name, _resolve(s.disc_projection), "disc_projection")))
+
+
+def projection_attrs(name: str) -> dict[str, list[int]]:
+  """The dataset attributes `projection` and `disc_projection` that `doi collect` writes for env `name` (each only
+  where the registry has it)."""
+  out = {}
+  if (proj := projection(name)) is not None:
+    out["projection"] = proj
+  if (disc := disc_projection(name)) is not None:
+    out["disc_projection"] = disc
+  return out
 
 
 def observation_names(name: str) -> list[str] | None:
@@ -148,12 +178,14 @@ def _resolve(value: Lazy):
   return value() if callable(value) else value
 
 
-def _check_projection(name: str, value) -> tuple[int, ...] | None:
+def _check_projection(name: str, value, what: str = "projection") -> tuple[int, ...] | None:
   if value is None:
     return None
   value = tuple(value)
   if not all(isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in value):
-    raise UserError(f"env {name!r}: projection must be observation indices (ints >= 0), got {value!r}")
+    raise UserError(f"env {name!r}: {what} must be observation indices (ints >= 0), got {value!r}")
+  if len(set(value)) != len(value):
+    raise UserError(f"env {name!r}: {what} repeats indices: {list(value)}")
   return value
 
 
@@ -271,7 +303,8 @@ def _d4rl_render(name: str):
 for _name, _what in (("walker2d", "D4RL / gym Walker2d-v2 (17-d observation)"),
                      ("halfcheetah", "D4RL / gym HalfCheetah-v2 (17-d observation)"),
                      ("ant", "D4RL / gym Ant-v2 (111-d observation; contact forces 0 as in D4RL's data)")):
-  register(_name, functools.partial(_make_d4rl, _name), projection=_d4rl_layout(_name, "projection"),
+  register(_name, functools.partial(_make_d4rl, _name), projection=_d4rl_layout(_name, "classifier_projection"),
+           disc_projection=_d4rl_layout(_name, "projection"),
            obs_names=_d4rl_layout(_name, "obs_names"), render=_d4rl_render(_name), fields=_d4rl_fields(_name),
            description=_what)
 

@@ -25,6 +25,7 @@ from doi_jax import collect
 from doi_jax.collection import d4rl, ppo_expert
 from doi_jax.dataset import load_pair
 from doi_jax.errors import UserError
+from doi_jax.train import disc_projection_of
 from repo_scripts import ROOT, load_script
 
 ENV = "walker2d"
@@ -157,7 +158,9 @@ def test_files_validate_with_the_projects_loader(collection):
     assert offline.num_rows == SMOKE.offline_episodes * T
     assert expert.observations.shape == (SMOKE.expert_episodes * T, 17)
     assert offline.obs_dim == 17 and offline.act_dim == 6 and np.abs(offline.actions).max() <= 1.0
-    assert offline.env_name == ENV and offline.projection.tolist() == envs.projection(ENV)
+    assert offline.env_name == ENV and offline.projection.tolist() == envs.projection(ENV) == list(range(17))
+    assert offline.attrs["disc_projection"] == expert.attrs["disc_projection"] == envs.disc_projection(ENV)
+    assert disc_projection_of(offline).tolist() == [8, 0, 1]  # what `doi train` gives the discriminator
     assert offline.attrs["obs_names"] == envs.observation_names(ENV) and offline.attrs["recipe"] == recipe
     assert offline.attrs["kind"] == "offline" and expert.attrs["kind"] == "expert"
     for key in ("checkpoint", "is_expert", "qpos", "qvel", "base_height"):

@@ -361,7 +361,12 @@ def test_builtin_registry():
   assert envs.names()[:5] == ("solo12_locomotion", "solo12_obstacle", "walker2d", "halfcheetah", "ant")
   assert envs.NAMES == envs.names()
   for name in NAMES:
-    assert envs.projection(name) == list(LAYOUTS[name]["projection"])
+    # the classifier sees the whole state (ant: qpos and qvel), the discriminator the task-level torso entries
+    assert envs.projection(name) == list(LAYOUTS[name]["classifier_projection"])
+    assert envs.projection(name) == list(range({"ant": 27}.get(name, 17)))
+    assert envs.disc_projection(name) == list(LAYOUTS[name]["projection"])
+    assert envs.projection_attrs(name) == {"projection": envs.projection(name),
+                                           "disc_projection": envs.disc_projection(name)}
     assert envs.observation_names(name) == list(LAYOUTS[name]["obs_names"])
     assert callable(envs.render_fn(name))
   # the override names, so that a caller can pass e.g. Solo12's fixed_command only where it exists
@@ -371,7 +376,8 @@ def test_builtin_registry():
   # Solo12's lookups give what `doi collect` writes today
   from doi_jax.collect import _projection_and_names
   for name in ("solo12_locomotion", "solo12_obstacle"):
-    assert (envs.projection(name), envs.observation_names(name)) == _projection_and_names(name)
+    assert envs.disc_projection(name) is None  # the discriminator sees Π(s), as before the option
+    assert ({"projection": envs.projection(name)}, envs.observation_names(name)) == _projection_and_names(name)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -418,6 +424,15 @@ def test_register_a_user_env():
       envs.make("test_point", weight=1.0)
     with pytest.raises(UserError, match="already registered"):
       envs.register("test_point", make_point)
+    assert envs.disc_projection("test_point") is None and envs.projection_attrs("test_point") == {"projection": [0]}
+    envs.register("test_point", make_point, projection=(0, 1), disc_projection=lambda: (1,), replace=True)
+    assert envs.projection_attrs("test_point") == {"projection": [0, 1], "disc_projection": [1]}
+    with pytest.raises(UserError, match=r"env 'test_point': disc_projection must be observation indices"):
+      envs.register("test_point", make_point, disc_projection=(-1,), replace=True)
+    with pytest.raises(UserError, match=r"envs.register\('test_point'\): disc_projection index 2 is out of range"):
+      envs.register("test_point", make_point, disc_projection=(2,), obs_names=("x", "v"), replace=True)
+    with pytest.raises(UserError, match=r"env 'test_point': projection repeats indices: \[0, 0\]"):
+      envs.register("test_point", make_point, projection=(0, 0), replace=True)
     envs.register("test_point", lambda: _PointMass(horizon=5), replace=True)  # replaced; lazy lookups unset
     assert envs.make("test_point").horizon == 5 and envs.projection("test_point") is None
   finally:

@@ -44,6 +44,37 @@ def test_projection_absent_is_identity(tmp_path):
   assert dataset.load_offline(tmp_path / "o.hdf5").projection.tolist() == [0, 1, 2, 3]
 
 
+def test_disc_projection_attribute(tmp_path):
+  """`disc_projection`: the columns the discriminator sees, validated as `projection` is, and what `doi train`
+  gives the discriminator unless --disc-projection says otherwise."""
+  from doi_jax.train import disc_projection_of, with_disc_projection
+  dataset.write_dataset(tmp_path / "o.hdf5", _arrays(), {"projection": [0, 1, 2, 3], "disc_projection": [3, 1]})
+  d = dataset.load_offline(tmp_path / "o.hdf5")
+  assert d.projection.tolist() == [0, 1, 2, 3] and disc_projection_of(d).tolist() == [3, 1]
+  assert disc_projection_of(with_disc_projection(d, "2")).tolist() == [2]  # the option wins
+  dataset.write_dataset(tmp_path / "plain.hdf5", _arrays())
+  assert disc_projection_of(dataset.load_offline(tmp_path / "plain.hdf5")) is None  # Π(s)'s columns
+  for bad, message in (([1, 7], "attribute 'disc_projection' has indices out of range: [1, 7] (observations have 4"),
+                       ([2, 2], "attribute 'disc_projection' repeats indices: [2, 2]"),
+                       (np.array([0.5]), "attribute 'disc_projection' must be a non-empty list of integer")):
+    dataset.write_dataset(tmp_path / "bad.hdf5", _arrays(), {"disc_projection": bad})
+    with pytest.raises(UserError) as e:
+      dataset.load_offline(tmp_path / "bad.hdf5")
+    assert message in str(e.value) and str(tmp_path / "bad.hdf5") in str(e.value)
+  # an expert file that names other discriminator columns than D_O's is refused; the same ones (or none) pass
+  for cols, ok in (([3, 1], True), ([0], False)):
+    dataset.write_dataset(tmp_path / "e.hdf5", {"observations": np.zeros((5, 4), np.float32)},
+                          {"disc_projection": cols})
+    if ok:
+      dataset.load_expert(tmp_path / "e.hdf5", d)
+    else:
+      with pytest.raises(UserError, match=r"e.hdf5: attribute 'disc_projection' \[0\] does not match the offline "
+                                          r"dataset's \[3, 1\]"):
+        dataset.load_expert(tmp_path / "e.hdf5", d)
+  dataset.write_dataset(tmp_path / "e.hdf5", {"observations": np.zeros((5, 4), np.float32)})
+  dataset.load_expert(tmp_path / "e.hdf5", d)
+
+
 def test_synthetic_pair_loads(synth):
   off, exp = dataset.load_pair(synth)
   assert off.obs_dim == 4 and off.act_dim == 2 and exp.observations.shape[1] == 4

@@ -299,6 +299,29 @@ def test_disc_projection_option_gives_the_discriminator_its_own_columns(data_dir
                 "--disc-projection", "0,1,3"])
 
 
+def test_datasets_disc_projection_attribute_is_the_discriminators_default(data_dir, tmp_path):
+  """A dataset whose files carry `disc_projection` (the D4RL envs' collections do) trains a discriminator on those
+  columns without any option, the classifier on Π(s); recorded as --disc-projection would be; the option still
+  overrides it."""
+  import shutil
+  data = tmp_path / "data"
+  shutil.copytree(data_dir, data)
+  for name in ("offline.hdf5", "expert.hdf5"):
+    with h5py.File(data / name, "a") as f:
+      f.attrs["disc_projection"] = np.array([0, 1, 3], np.int64)
+  run = tmp_path / "run"
+  assert cli_main(["train", "--data", str(data), "--out", str(run), *TINY]) == 0
+  rec = json.loads((run / "config.json").read_text())
+  assert rec["dataset"]["projection"] == [2, 3] and rec["dataset"]["disc_projection"] == [0, 1, 3]
+  kernels = [x for path, x in jax.tree_util.tree_leaves_with_path(train.load_run(run).params["doi"].disc.params)
+             if "kernel" in jax.tree_util.keystr(path)]
+  assert kernels[0].shape[-2] == 3
+  assert cli_main(["train", "--data", str(data), "--out", str(run), *TINY]) == 0  # resumes (done)
+  over = tmp_path / "over"
+  assert cli_main(["train", "--data", str(data), "--out", str(over), *TINY, "--disc-projection", "1"]) == 0
+  assert json.loads((over / "config.json").read_text())["dataset"]["disc_projection"] == [1]
+
+
 def test_fixed_sigma_below_the_learned_range_is_refused_under_expert_kl():
   cfg = dataclasses.replace(TINY_CFG, fixed_sigma=(1e-50, 0.5))
   with pytest.raises(UserError, match=r"--fixed-sigma 1e-50.*--skill-reward eq19"):

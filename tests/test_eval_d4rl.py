@@ -42,7 +42,7 @@ def _write_tiny_walker2d_data(d: Path, n_ep: int = 6, t_len: int = 10, reference
   obs[:, 0] += 1.25  # torso height
   timeouts = np.zeros(n, bool)
   timeouts[t_len - 1::t_len] = True
-  attrs = {"env": "walker2d", "projection": envs.projection("walker2d"),
+  attrs = {"env": "walker2d", **envs.projection_attrs("walker2d"),
            "obs_names": envs.observation_names("walker2d"), "episode_length": t_len}
   with DatasetWriter(d / "offline.hdf5", attrs) as w:
     w.append({"observations": obs[:-1], "actions": rng.uniform(-1, 1, (n, 6)).astype(np.float32),

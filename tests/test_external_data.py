@@ -333,6 +333,29 @@ def test_projection_from_the_env_registry_else_identity(tmp_path, monkeypatch, c
   assert dataset.load_offline(path2).projection.tolist() == [0]
 
 
+def test_disc_projection_from_the_env_registry(tmp_path, monkeypatch, capsys):
+  """The discriminator's columns of a known env come along as the `disc_projection` attribute (`doi train`'s default
+  for --disc-projection); the file's own attribute wins; an env without one leaves the discriminator on Π(s)."""
+  from doi_jax.train import disc_projection_of
+  path = write_d4rl(tmp_path / "d.hdf5", OBS, ACT, REW, TERM, TIMEOUT, attrs={"env": "toy_env"})
+  monkeypatch.setattr(envs, "projection", lambda name: [0, 1], raising=False)
+  monkeypatch.setattr(envs, "disc_projection", lambda name: [1] if name == "toy_env" else None, raising=False)
+  off = dataset.load_offline(path)
+  assert off.projection.tolist() == [0, 1] and disc_projection_of(off).tolist() == [1]
+  assert "the discriminator sees columns [1] (env 'toy_env' in the env registry)" in capsys.readouterr().err
+  path2 = write_d4rl(tmp_path / "d2.hdf5", OBS, ACT, REW, TERM, TIMEOUT,
+                     attrs={"env": "toy_env", "disc_projection": [0]})
+  assert disc_projection_of(dataset.load_offline(path2)).tolist() == [0]
+  monkeypatch.setattr(envs, "disc_projection", lambda name: None, raising=False)
+  assert disc_projection_of(dataset.load_offline(path)) is None
+  # the real registry: a D4RL walker2d file named by --env gets Π(s) = all 17 columns and the torso's three
+  monkeypatch.undo()
+  obs17 = np.random.default_rng(0).normal(size=(N, 17)).astype(np.float32)
+  path3 = write_d4rl(tmp_path / "w.hdf5", obs17, np.zeros((N, 6), np.float32), REW, TERM, TIMEOUT)
+  src = external_data.read_source(path3, env="walker2d")
+  assert src.attrs["projection"] == list(range(17)) and src.attrs["disc_projection"] == [8, 0, 1]
+
+
 # ------------------------------------------------------------------ data folders and single sources
 def test_data_folder_of_symlinks_single_sources_and_expert_share(tmp_path):
   src = write_d4rl(tmp_path / "src" / "hopper-medium-v2.hdf5", OBS, ACT, REW, TERM, TIMEOUT)

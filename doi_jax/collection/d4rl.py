@@ -321,7 +321,7 @@ def collect(cfg: D4RLCollectConfig, out, force: bool = False, progress: bool = T
   for which, (name, kind) in enumerate(zip(DATA_FILES, ("offline", "expert"))):
     if (out / name).exists():
       continue
-    attrs = {"env": cfg.env, "projection": envs.projection(cfg.env), "obs_names": envs.observation_names(cfg.env),
+    attrs = {"env": cfg.env, **envs.projection_attrs(cfg.env), "obs_names": envs.observation_names(cfg.env),
              "seed": cfg.seed, "kind": kind, "recipe": cfg.recipe, "episode_length": cfg.episode_length,
              "config": json.dumps(file_cfg, sort_keys=True), "ppo_checkpoints": steps,
              "medium_checkpoint": steps[medium], "expert_checkpoint": steps[expert],

@@ -28,7 +28,8 @@ the highest return (undiscounted sum of `rewards`), which stay in D_O, marked by
 The projection Π(s) (the `projection` attribute): `--projection` when given, else the source's own `projection`
 attribute, else the env registry's projection of the source's env (`envs.projection(name)`, when the registry
 has one; D4RL files name no env, Minari's metadata does: its env_spec id), else all observation columns
-(identity). What was chosen is printed as a note.
+(identity). The columns the discriminator sees (the `disc_projection` attribute): the source's own, else the env
+registry's (`envs.disc_projection(name)`), else Π(s)'s. What was chosen is printed as a note.
 """
 
 from __future__ import annotations
@@ -98,13 +99,14 @@ def single_source_message(path: str) -> str:
 
 
 # ------------------------------------------------------------------ projection, validation, D_E
-def registry_projection(env: str | None) -> list[int] | None:
-  """The env registry's projection of `env` (`envs.projection(name)`), or None when it has none."""
+def registry_projection(env: str | None, which: str = "projection") -> list[int] | None:
+  """The env registry's projection of `env` (`envs.projection(name)`; `which="disc_projection"`: the
+  discriminator's, `envs.disc_projection(name)`), or None when it has none."""
   if not env:
     return None
   try:
     import envs
-    fn = getattr(envs, "projection", None)
+    fn = getattr(envs, which, None)
     proj = None if fn is None else fn(env)
   except Exception:  # an unknown env, or a registry without projections
     return None
@@ -146,6 +148,9 @@ def choose_projection(src: Source, projection: Sequence[int] | None = None) -> N
     why = f"env {env!r} has no projection in the env registry" if env else "no env name"
     src.notes.append(f"{src.path}: no 'projection' attribute and {why}: Π(s) = all {src.obs_dim} observation "
                      f"columns (choose with `doi convert ... --projection i,j,k`)")
+  if "disc_projection" not in src.attrs and (disc := registry_projection(env, "disc_projection")) is not None:
+    src.attrs["disc_projection"] = disc
+    src.notes.append(f"{src.path}: the discriminator sees columns {disc} (env {env!r} in the env registry)")
 
 
 def read_source(path: str | Path, fmt: str | None = None, projection: Sequence[int] | None = None,

@@ -4,8 +4,8 @@ Layouts follow gym's v2 MuJoCo envs, which D4RL's `walker2d-*-v2`, `halfcheetah-
 were recorded with; names are `<joint>_pos` / `<joint>_vel` after the joints of brax's MJCF models (the same joint
 names as gym's). tests/test_d4rl_envs.py checks them against the loaded models.
 
-PROJECTION: the observation entries that DOI's classifier / discriminator sees (`info["projection"]` of every
-state, and the datasets' `projection` attribute). Like Solo12's (vx, vy, wz) of the base, they are a few
+PROJECTION: the task-level observation entries that DOI's *discriminator* sees (`info["projection"]` of every
+state, and the datasets' `disc_projection` attribute). Like Solo12's (vx, vy, wz) of the base, they are a few
 task-level quantities of the torso (how fast, which way, in which posture) rather than the joint angles: skills
 that differ only in joint detail but move the body the same way count as the same behaviour, and a discriminator
 on the full state would separate skills by such detail.
@@ -16,6 +16,15 @@ on the full state would separate skills by such detail.
 - ant (3-D): x and y velocity of the torso in the world frame (direction of travel, which a quadruped can choose
   freely) and torso height (crawling low vs standing tall). The yaw rate is left out, to keep three entries as
   for the other envs: a turning ant shows up as a changing direction of its x/y velocity.
+
+CLASSIFIER_PROJECTION: Π(s), what DOI's expert-vs-offline state *classifier* sees (the datasets' `projection`
+attribute): the whole observation of walker2d and halfcheetah, and ant's qpos and qvel (its 84 contact-force
+entries are 0, as in D4RL's data). The classifier decides which rows the expert's ratio η_E weights, and with it
+what π_E imitates: three torso quantities do not tell the expert's states from the rest well enough. On a
+HalfCheetah mixture (one expert episode in six) a classifier on (vx, height, pitch) put 71 % of η_E's mass on the
+expert's rows and π_E scored 13-14 (normalised) on three seeds; on the whole observation it put 87-95 % there,
+and with the pre-compute's V_E trained longer π_E scored 92-110 on five seeds (experiments/results/d4rl_cpu/).
+This is also SMODICE's choice for these envs.
 
 Velocities are the first entry, as in Solo12's projection.
 
@@ -44,6 +53,7 @@ WALKER2D_JOINTS = ("rootx", "rootz", "rooty", "thigh_joint", "leg_joint", "foot_
 WALKER2D_OBS_NAMES = tuple(f"{j}_pos" for j in WALKER2D_JOINTS[1:]) + tuple(f"{j}_vel" for j in WALKER2D_JOINTS)
 WALKER2D_OBS_SLICES = {"qpos": slice(0, 8), "qvel": slice(8, 17)}
 WALKER2D_PROJECTION = (8, 0, 1)  # rootx_vel, rootz_pos (torso height, m), rooty_pos (torso pitch, rad)
+WALKER2D_CLASSIFIER_PROJECTION = tuple(range(17))
 WALKER2D_PHI = tuple(range(8, 17))  # the (clipped) qvel entries
 WALKER2D_VEL_CLIP = 10.0
 WALKER2D_OBS_LOW = (-math.inf,) * 8 + (-WALKER2D_VEL_CLIP,) * 9
@@ -55,6 +65,7 @@ HALFCHEETAH_OBS_NAMES = (tuple(f"{j}_pos" for j in HALFCHEETAH_JOINTS[1:])
                          + tuple(f"{j}_vel" for j in HALFCHEETAH_JOINTS))
 HALFCHEETAH_OBS_SLICES = {"qpos": slice(0, 8), "qvel": slice(8, 17)}
 HALFCHEETAH_PROJECTION = (8, 0, 1)  # rootx_vel, rootz_pos (height offset from the start, m), rooty_pos (pitch, rad)
+HALFCHEETAH_CLASSIFIER_PROJECTION = tuple(range(17))
 HALFCHEETAH_PHI = tuple(range(8, 17))  # qvel
 HALFCHEETAH_OBS_LOW = (-math.inf,) * 17
 HALFCHEETAH_OBS_HIGH = (math.inf,) * 17
@@ -71,18 +82,22 @@ ANT_OBS_NAMES = (
     + tuple(f"cfrc_ext_{b}_{c}" for b in ANT_BODIES for c in ("tx", "ty", "tz", "fx", "fy", "fz")))
 ANT_OBS_SLICES = {"qpos": slice(0, 13), "qvel": slice(13, 27), "cfrc_ext": slice(27, 111)}
 ANT_PROJECTION = (13, 14, 0)  # torso_vx, torso_vy (world frame, m/s), torso_z (height, m)
+ANT_CLASSIFIER_PROJECTION = tuple(range(27))  # qpos[2:] and qvel; not the contact forces (0)
 ANT_PHI = tuple(range(13, 27))  # qvel
 ANT_OBS_LOW = (-math.inf,) * 27 + (-1.0,) * 84
 ANT_OBS_HIGH = (math.inf,) * 27 + (1.0,) * 84
 
 LAYOUTS = {
     "walker2d": dict(obs_names=WALKER2D_OBS_NAMES, obs_slices=WALKER2D_OBS_SLICES, projection=WALKER2D_PROJECTION,
-                     phi=WALKER2D_PHI, obs_low=WALKER2D_OBS_LOW, obs_high=WALKER2D_OBS_HIGH, action_size=6),
+                     classifier_projection=WALKER2D_CLASSIFIER_PROJECTION, phi=WALKER2D_PHI,
+                     obs_low=WALKER2D_OBS_LOW, obs_high=WALKER2D_OBS_HIGH, action_size=6),
     "halfcheetah": dict(obs_names=HALFCHEETAH_OBS_NAMES, obs_slices=HALFCHEETAH_OBS_SLICES,
-                        projection=HALFCHEETAH_PROJECTION, phi=HALFCHEETAH_PHI, obs_low=HALFCHEETAH_OBS_LOW,
-                        obs_high=HALFCHEETAH_OBS_HIGH, action_size=6),
-    "ant": dict(obs_names=ANT_OBS_NAMES, obs_slices=ANT_OBS_SLICES, projection=ANT_PROJECTION, phi=ANT_PHI,
-                obs_low=ANT_OBS_LOW, obs_high=ANT_OBS_HIGH, action_size=8),
+                        projection=HALFCHEETAH_PROJECTION, classifier_projection=HALFCHEETAH_CLASSIFIER_PROJECTION,
+                        phi=HALFCHEETAH_PHI, obs_low=HALFCHEETAH_OBS_LOW, obs_high=HALFCHEETAH_OBS_HIGH,
+                        action_size=6),
+    "ant": dict(obs_names=ANT_OBS_NAMES, obs_slices=ANT_OBS_SLICES, projection=ANT_PROJECTION,
+                classifier_projection=ANT_CLASSIFIER_PROJECTION, phi=ANT_PHI, obs_low=ANT_OBS_LOW,
+                obs_high=ANT_OBS_HIGH, action_size=8),
 }
 for _name, _l in LAYOUTS.items():
   _l["obs_size"] = len(_l["obs_names"])
