@@ -74,7 +74,8 @@ class TrainCommand:
   None: the dataset's `disc_projection` attribute (the D4RL envs': x velocity, torso height and pitch), else Π(s)'s
   columns. Recorded in RUN/config.json."""
   config: Literal[tuple(NAMED)] = "default"  # type: ignore[valid-type]
-  """Named config whose values are the defaults of the fields below (`default`: 2 CPU cores; `paper`: the paper's scale on a GPU)."""
+  """Named config whose values are the defaults of the fields below (`default`: 2 CPU cores; `paper`: the paper's scale on a GPU;
+  `d4rl_cpu` / `d4rl`: the same for the D4RL envs, see doi_jax/doi/config.py)."""
   progress: bool = True
   """Show a progress bar (`--no-progress`: none)."""
   cfg: Annotated[DOIConfig, tyro.conf.arg(name="")] = NAMED["default"]

@@ -139,7 +139,7 @@ def test_the_named_config_is_the_base_of_the_command_line():
 
 
 @pytest.mark.parametrize("command, options", [
-    ("train", ["--data DIR", "--out RUN", "--config {default,paper}", "--progress, --no-progress", "--epsilon",
+    ("train", ["--data DIR", "--out RUN", "--config {default,paper,d4rl,d4rl_cpu}", "--progress, --no-progress", "--epsilon",
                "--fixed-sigma", "--variant {doi,smodice-dagger}", "--outer-steps INT", "--matmul-precision"]),
     ("collect", ["--out DIR", "--config {default,paper,smoke}", "--force, --no-force", "--progress, --no-progress",
                  "--domino-checkpoints", "--offline-episodes INT", "--domino.num-iterations INT"]),

@@ -104,7 +104,7 @@ def walker_run(tmp_path_factory, fast_eval):
   root = tmp_path_factory.mktemp("eval_walker2d")
   data = _write_tiny_walker2d_data(root / "data", reference=REFERENCE)
   run = root / "run"
-  assert cli_main(["train", "--data", str(data), "--out", str(run), *TINY_TRAIN]) == 0
+  assert cli_main(["train", "--data", str(data), "--out", str(run), "--config", "d4rl_cpu", *TINY_TRAIN]) == 0
   return root, data, run
 
 
@@ -125,6 +125,10 @@ def test_eval_walker2d_normalised_score_psi_and_torso_height(walker_run, monkeyp
   assert drawn["diversity_title"] == "Behavioural diversity (torso height)"
   on = ev["online"]
   assert ev["env"] == "walker2d" and ev["episode_length"] == STEPS and on["episodes"] == 2
+  # the D4RL config and the files' two projections: the classifier on all 17 columns, the discriminator on three
+  assert "--config d4rl_cpu" in ev["train_command"] and "--disc-projection 8,0,1" in ev["train_command"]
+  rec = json.loads((run / "config.json").read_text())
+  assert rec["dataset"]["projection"] == list(range(17)) and rec["dataset"]["disc_projection"] == [8, 0, 1]
   # walker2d takes an episode length, not Solo12's command or domain randomisation
   assert ev["env_settings"] == {"episode_length": 10}
   assert ev["obstacle"] is None and any("no obstacle variant" in n for n in ev["notes"])

@@ -443,7 +443,9 @@ def main(argv: list[str]) -> int:
   print(f"{PROG}: {cmd.cfg.env} {cmd.cfg.recipe}: wrote {cmd.out}/offline.hdf5 ({res['rows']['offline']} rows, "
         f"{res['rows']['offline_expert']} expert) and {cmd.out}/expert.hdf5 ({res['rows']['expert']} rows) in "
         f"{res['seconds']['total']:.0f} s (training {res['seconds']['train']:.0f} s); returns: random "
-        f"{ref['random']:.1f}, medium {res['medium']['return']:.1f}, expert {ref['expert']:.1f}")
+        f"{ref['random']:.1f}, medium {res['medium']['return']:.1f}, expert {ref['expert']:.1f}\n"
+        f"next: doi train --data {cmd.out} --config d4rl --out RUN --epsilon 0 0.5 1 2 4   "
+        f"(on 2 CPU cores: --config d4rl_cpu)")
   return 0
 
 

@@ -1,4 +1,5 @@
-"""Hyper-parameters of a DOI run and the named configs `default` (2-core CPU) and `paper`."""
+"""Hyper-parameters of a DOI run and the named configs `default` (2-core CPU), `paper`, and `d4rl_cpu` / `d4rl`
+(the same two scales for the D4RL envs)."""
 
 from __future__ import annotations
 
@@ -202,7 +203,20 @@ larger value/discriminator learning rates make up for the 9× fewer outer steps 
 64-64 net (|vx − 1| 0.40–0.53 over three seeds with 15000, 0.235 with 60000: docs/why_policies_walk.md), and the
 skills start from it."""
 
-NAMED = {"default": DEFAULT, "paper": PAPER}
+D4RL_CPU = dataclasses.replace(DEFAULT, expert_value_steps=50000)
+"""`default` for the D4RL envs on 2 CPU cores: V_E trained 25× as long (about 25 s more). Their 1000-step episodes
+all start from the reset state, where the expert's first actions must outweigh the random episodes'; with 2000 V_E
+steps π_E scored 15-110 (normalised) on a HalfCheetah mixture over three seeds, with 50000 92-110 over five
+(experiments/results/d4rl_cpu/). On Solo12 the longer V_E changes little (π_E |vx − 1| 0.222-0.233 against
+0.234-0.236), but `default`'s documented results were measured without it."""
+
+D4RL = dataclasses.replace(PAPER, classifier_steps=1500, classifier_hidden=(64, 64))
+"""`paper` for the D4RL envs (a GPU): the state classifier of `default` (64-64, 1500 steps). The classifier sees the
+whole observation there; `paper`'s 256-256 classifier trained 10000 steps separates the expert's states so sharply
+that η_E collapses onto a handful of rows (effective sample size < 0.05 %) and π_E scored 30 on the CPU
+HalfCheetah mixture, against 93 / 113 / 114 (seeds 0 / 1 / 2) with this one (experiments/results/d4rl_cpu/)."""
+
+NAMED = {"default": DEFAULT, "paper": PAPER, "d4rl": D4RL, "d4rl_cpu": D4RL_CPU}
 
 BEFORE_FIELD = {"skill_reward": "eq19", "skill_policy_init": "random"}
 """Fields added since runs were first recorded, with the value that a record lacking them was trained under."""

@@ -23,8 +23,8 @@ entries are 0, as in D4RL's data). The classifier decides which rows the expert'
 what π_E imitates: three torso quantities do not tell the expert's states from the rest well enough. On a
 HalfCheetah mixture (one expert episode in six) a classifier on (vx, height, pitch) put 71 % of η_E's mass on the
 expert's rows and π_E scored 13-14 (normalised) on three seeds; on the whole observation it put 87-95 % there,
-and with the pre-compute's V_E trained longer π_E scored 92-110 on five seeds (experiments/results/d4rl_cpu/).
-This is also SMODICE's choice for these envs.
+and with V_E trained 25× as long (`doi train --config d4rl_cpu`) π_E scored 92-110 on five seeds
+(experiments/results/d4rl_cpu/). SMODICE's classifier also sees the whole observation of these envs.
 
 Velocities are the first entry, as in Solo12's projection.
 

@@ -1,0 +1,66 @@
+#!/usr/bin/env bash
+# DOI on the D4RL mixtures on one GPU, in as many device calls as it takes (each resumes where the last stopped):
+#   bash experiments/gpu_d4rl_pipeline.sh [SECONDS] [ENV ...]     (default 540 s; walker2d halfcheetah ant)
+# Needs the data of experiments/gpu_d4rl_collect.sh ($D/ENV-mixture: offline.hdf5, expert.hdf5, collect.json). For
+# each env: `doi train --config d4rl --epsilon 0 0.5 1 2 4` (one vmapped program; checkpoints every 10 outer steps,
+# so a call cut short loses at most that) into $R/ENV, then `doi eval` (Monte Carlo in MJX, the normalised score
+# per skill, ψ distances, torso-height spread, figures and a strip video). What exists so far is packed into
+# $OUT/d4rl_results.tgz after every call (config.json, metrics, precompute.json, eval.json, report.md, figures).
+# Environment (optional): D (data/d4rl), R (runs/d4rl), CONFIG (d4rl; d4rl_cpu with NO_GPU_SETUP=1 for a CPU
+# run), TRAIN_ARGS and EVAL_ARGS (word-split, added to every doi train / doi eval), PY (python3).
+set -uo pipefail
+budget=${1:-540}
+shift || true
+envs_list=("$@")
+[ ${#envs_list[@]} -gt 0 ] || envs_list=(walker2d halfcheetah ant)
+start=$(date +%s)
+left() { echo $(( budget - ($(date +%s) - start) )); }
+[ "${NO_GPU_SETUP:-0}" = 1 ] || { source experiments/gpu_setup.sh || exit 1; }
+export PYTHONUNBUFFERED=1
+D=${D:-data/d4rl}; R=${R:-runs/d4rl}; CONFIG=${CONFIG:-d4rl}; PY=${PY:-python3}
+OUT=${OUT:-/tmp/out}; mkdir -p "$OUT" "$R"
+log="$OUT/gpu_d4rl_pipeline.log"
+stage() {  # stage NAME DONE-FILE COMMAND...: runs COMMAND for the time left unless DONE-FILE exists
+  local name=$1 done_file=$2; shift 2
+  [ -e "$done_file" ] && { echo "[$name] already complete" | tee -a "$log"; return 0; }
+  local t; t=$(( $(left) - 20 ))
+  (( t > 30 )) || { echo "[$name] no time left in this call; run again to continue" | tee -a "$log"; return 3; }
+  echo "[$name] $(date +%T) running for at most ${t}s: $*" | tee -a "$log"
+  local t0; t0=$(date +%s)
+  timeout "$t" "$@" 2>&1 | tr '\r' '\n' | grep -v warp | grep -v "^W[0-9]" | tail -40 | tee -a "$log"
+  echo "TIME $name: $(( $(date +%s) - t0 )) s" | tee -a "$log"
+  [ -e "$done_file" ] || return 3
+}
+status=0
+for env in "${envs_list[@]}"; do
+  data="$D/$env-mixture" run="$R/$env"
+  if [ ! -e "$data/expert.hdf5" ]; then
+    echo "[$env] no data at $data: run experiments/gpu_d4rl_collect.sh first" | tee -a "$log"; status=2; continue
+  fi
+  # shellcheck disable=SC2086
+  stage "$env train" "$run/ratios.npz" $PY -m doi_jax.cli train --data "$data" --config "$CONFIG" --out "$run" \
+      --epsilon 0 0.5 1 2 4 --no-progress ${TRAIN_ARGS:-} \
+    && stage "$env eval" "$run/report.md" $PY -m doi_jax.cli eval --run "$run" --data "$data" --episodes 32 \
+      --video-format gif ${EVAL_ARGS:-}
+  rc=$?
+  if [ "$rc" != 0 ]; then status=$rc; [ "$rc" = 3 ] && break; fi
+  if [ -e "$run/report.md" ]; then  # the headline of the report: π_E and the normalised score per ε
+    grep -m1 "^SMODICE expert" "$run/report.md" | cut -c1-200 | sed "s/^/[$env] /" | tee -a "$log"
+    grep -A7 "mean over skills of normalised score" "$run/report.md" | sed "s/^/[$env] /" | tee -a "$log"
+  fi
+done
+files=()
+for env in "${envs_list[@]}"; do
+  for f in "$R/$env/config.json" "$R/$env/metrics.jsonl" "$R/$env/precompute.json" "$R/$env/eval.json" \
+           "$R/$env/report.md" "$R/$env/figures"; do
+    [ -e "$f" ] && files+=("$f")
+  done
+  for v in "$R/$env"/videos/*_all_skills.gif; do  # one strip per env, when small enough to come back
+    [ -e "$v" ] && [ "$(stat -c %s "$v")" -lt 12000000 ] && { files+=("$v"); break; }
+  done
+done
+if [ ${#files[@]} -gt 0 ]; then
+  tar czf "$OUT/.d4rl_results.tgz.tmp" "${files[@]}" && mv -f "$OUT/.d4rl_results.tgz.tmp" "$OUT/d4rl_results.tgz"
+fi
+echo "[total] $(( $(date +%s) - start )) s, exit $status; packed ${#files[@]} paths" | tee -a "$log"
+exit $status
