@@ -6,8 +6,9 @@
 # so a call cut short loses at most that) into $R/ENV, then `doi eval` (Monte Carlo in MJX, the normalised score
 # per skill, ψ distances, torso-height spread, figures and a strip video). What exists so far is packed into
 # $OUT/d4rl_results.tgz after every call (config.json, metrics, precompute.json, eval.json, report.md, figures).
-# Environment (optional): D (data/d4rl), R (runs/d4rl), CONFIG (d4rl; d4rl_cpu with NO_GPU_SETUP=1 for a CPU
-# run), TRAIN_ARGS and EVAL_ARGS (word-split, added to every doi train / doi eval), PY (python3).
+# Environment (optional): DATA (data/d4rl, as gpu_d4rl_collect.sh), RUNS (runs/d4rl), CONFIG (d4rl; d4rl_cpu
+# with NO_GPU_SETUP=1 for a CPU run), TRAIN_ARGS and EVAL_ARGS (word-split, added to every doi train / doi eval; a
+# later option wins, e.g. EVAL_ARGS="--episodes 8"), PY (python3).
 set -uo pipefail
 budget=${1:-540}
 shift || true
@@ -17,7 +18,7 @@ start=$(date +%s)
 left() { echo $(( budget - ($(date +%s) - start) )); }
 [ "${NO_GPU_SETUP:-0}" = 1 ] || { source experiments/gpu_setup.sh || exit 1; }
 export PYTHONUNBUFFERED=1
-D=${D:-data/d4rl}; R=${R:-runs/d4rl}; CONFIG=${CONFIG:-d4rl}; PY=${PY:-python3}
+D=${DATA:-data/d4rl}; R=${RUNS:-runs/d4rl}; CONFIG=${CONFIG:-d4rl}; PY=${PY:-python3}
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT" "$R"
 log="$OUT/gpu_d4rl_pipeline.log"
 stage() {  # stage NAME DONE-FILE COMMAND...: runs COMMAND for the time left unless DONE-FILE exists
