@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # DOI on the D4RL mixtures on one GPU, in as many device calls as it takes (each resumes where the last stopped):
 #   bash experiments/gpu_d4rl_pipeline.sh [SECONDS] [ENV ...]     (default 540 s; walker2d halfcheetah ant)
-# Needs the data of experiments/gpu_d4rl_collect.sh ($D/ENV-mixture: offline.hdf5, expert.hdf5, collect.json). For
+# Needs the data of experiments/gpu_d4rl_collect.sh ($DATA/ENV-mixture: offline.hdf5, expert.hdf5, collect.json). For
 # each env: `doi train --config d4rl --epsilon 0 0.5 1 2 4` (one vmapped program; checkpoints every 10 outer steps,
-# so a call cut short loses at most that) into $R/ENV, then `doi eval` (Monte Carlo in MJX, the normalised score
+# so a call cut short loses at most that) into $RUNS/ENV, then `doi eval` (Monte Carlo in MJX, the normalised score
 # per skill, ψ distances, torso-height spread, figures and a strip video). What exists so far is packed into
 # $OUT/d4rl_results.tgz after every call (config.json, metrics, precompute.json, eval.json, report.md, figures).
 # Environment (optional): DATA (data/d4rl, as gpu_d4rl_collect.sh), RUNS (runs/d4rl), CONFIG (d4rl; d4rl_cpu
