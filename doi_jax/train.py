@@ -238,7 +238,7 @@ def check_out_folder(path: str | os.PathLike, option: str = "--out") -> Path:
   return p
 
 
-START_ONLY_FIELDS = ("skill_policy_init",)
+START_ONLY_FIELDS = ("skill_policy_init", "skill_value_init")
 """Config fields that act only before a run's first checkpoint (a resumed run is past them)."""
 
 

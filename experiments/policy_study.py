@@ -26,7 +26,10 @@ Variants (any subset, in order):
   expert_rows        oracle: weight on infos/is_expert rows only (plain BC on the data's expert)
   last_checkpoint    oracle: weight on the last checkpoint's rows only (all its skills)
   uniform            plain BC on all of D_O
+  run:E:S            the final η_z of sweep entry E, skill S of a trained run (--run DIR, its ratios.npz): what a
+                     skill's policy does with as many BC steps as π_E gets (e.g. run:1:0 = second ε, skill 0)
   NAME+noprev        NAME with the previous action masked in the observation (train and rollout)
+  NAME+clipC         NAME's weights (mean 1 over D_O) clipped at C, then renormalised (e.g. eta+clip20)
 
 Any other option is a DOI config override of --config (as `doi train` takes them), e.g.
 `--policy-hidden 256 256 --batch-size 512`: one setting changed at a time against the same baseline.
@@ -58,9 +61,10 @@ _ETA = re.compile(r"^eta(?:_gp(?P<gp>[0-9.]+))?(?:_k(?P<k>[0-9.]+))?(?:_gap(?P<g
 def parse_variant(name: str) -> dict:
   """'eta_gp0+noprev' -> {'name', 'weights': 'eta'|'expert_rows'|..., 'gp', 'vscale', 'late', 'noprev'}."""
   base, _, flag = name.partition("+")
-  if flag not in ("", "noprev"):
-    raise UserError(f"--variants {name}: unknown modifier {flag!r} (known: noprev)")
-  out = {"name": name, "noprev": flag == "noprev", "gp": None, "k": None, "gap": None, "vscale": 1.0,
+  clip = re.fullmatch(r"clip([0-9.]+)", flag)
+  if flag not in ("", "noprev") and not (clip and float(clip[1]) > 0):
+    raise UserError(f"--variants {name}: unknown modifier {flag!r} (known: noprev, clipC with C > 0)")
+  out = {"name": name, "noprev": flag == "noprev", "clip": float(clip[1]) if clip else None, "gp": None, "k": None, "gap": None, "vscale": 1.0,
          "late": False}
   m = _ETA.match(base)
   if m:
@@ -72,6 +76,9 @@ def parse_variant(name: str) -> dict:
     out["late"] = m["late"] is not None
   elif base in ("expert_rows", "last_checkpoint", "uniform"):
     out["weights"] = base
+  elif re.fullmatch(r"run:\d+:\d+", base):
+    out["weights"] = "run"
+    out["entry"], out["skill"] = (int(x) for x in base.split(":")[1:])
   else:
     raise UserError(f"--variants {name}: unknown variant (see --help)")
   return out
@@ -121,6 +128,7 @@ def main(argv=None) -> int:
   ap.add_argument("--seed", type=int, default=0)
   ap.add_argument("--projection", default=None, metavar="i,j,k",
                   help="observation columns of Π(s), what the state classifier sees (default: the data's attribute)")
+  ap.add_argument("--run", default=None, help="a `doi train` run folder, for the run:E:S variants")
   ap.add_argument("--out", default="policy_study.json")
   args, overrides = ap.parse_known_args(argv)
   args.overrides = overrides  # any DOI config field, e.g. --policy-hidden 256 256 --batch-size 512
@@ -161,6 +169,21 @@ def study(args, variants) -> int:
       raise UserError(f"--variants {v['name']}: {data_dir}/offline.hdf5 marks no infos/is_expert rows")
     if (v["weights"] == "last_checkpoint" or v["late"]) and ckpt is None:
       raise UserError(f"--variants {v['name']}: {data_dir}/offline.hdf5 has no infos/checkpoint")
+  run_eta = None
+  if any(v["weights"] == "run" for v in variants):
+    if args.run is None:
+      raise UserError("--variants run:E:S needs --run DIR (a `doi train` run folder)")
+    path = Path(args.run) / "ratios.npz"
+    if not path.is_file():
+      raise UserError(f"--run {args.run}: no ratios.npz there (is it a finished `doi train` run?)")
+    run_eta = np.load(path)["eta"]  # [entries, skills, rows]
+    if run_eta.shape[-1] != off.num_rows:
+      raise UserError(f"--run {args.run}: {path} has ratios for {run_eta.shape[-1]} rows, "
+                      f"{data_dir}/offline.hdf5 has {off.num_rows}")
+    for v in variants:
+      if v["weights"] == "run" and not (v["entry"] < run_eta.shape[0] and v["skill"] < run_eta.shape[1]):
+        raise UserError(f"--variants {v['name']}: {path} has {run_eta.shape[0]} sweep entries × "
+                        f"{run_eta.shape[1]} skills")
   base = configs.pick(NAMED, args.config)
   if args.overrides:
     base = configs.override(base, args.overrides, prog="policy_study.py (DOI config overrides)")
@@ -205,9 +228,14 @@ def study(args, variants) -> int:
       w = is_exp.astype(np.float64)
     elif v["weights"] == "last_checkpoint":
       w = (ckpt == ckpt.max()).astype(np.float64)
+    elif v["weights"] == "run":
+      w = np.asarray(run_eta[v["entry"], v["skill"]], np.float64)
     else:
       w = np.ones(off.num_rows)
     w = w / w.mean()  # mean 1 over D_O, as η
+    if v["clip"] is not None:
+      w = np.minimum(w, v["clip"])
+      w = w / w.mean()
     weights.append(w)
     v["weight_report"] = weight_report(w, ckpt, t_row, at_rest)
 

@@ -120,6 +120,23 @@ class TestShapes(chex.TestCase):
     m_fresh, _ = tr.policy_net.apply(st.policy.params, obs, jnp.eye(z)[jnp.zeros(7, int)])
     assert not np.allclose(np.asarray(m_fresh), np.asarray(e_mean), atol=1e-3)
 
+  def test_zero_skill_values_start_at_the_expert_ratios(self):
+    """skill_value_init "zero": V_z ≡ 0 before training, so at σ = 1 (no discriminator term) every skill's η_z is
+    η_E on every row; flax's initialisation gives other ratios."""
+    from doi_jax.doi.trainer import get_trainer
+    tr, data, log_eta_e = self.tr, self.data, self.log_eta_e
+    tz = get_trainer(dataclasses.replace(TINY_CFG, skill_value_init="zero"), tr.obs_dim, tr.act_dim,
+                     tr.proj_dim, tr.num_rows, tr.mesh)
+    st = tz.init_doi(jax.random.PRNGKey(1))
+    np.testing.assert_array_equal(np.asarray(tz.value_net.apply(st.value.params, data.obs[:9])), 0.0)
+    chex.assert_trees_all_equal(st.value.opt_state, tz.tx["value"].init(st.value.params))
+    one = jnp.float32(1.0)
+    expected = np.broadcast_to(np.asarray(log_eta_e), (TINY_CFG.num_skills, tr.num_rows))
+    np.testing.assert_allclose(np.asarray(tz.skill_log_ratios(st, one, log_eta_e, data)), expected,
+                               rtol=1e-4, atol=1e-4)
+    fresh = np.asarray(tr.skill_log_ratios(tr.init_doi(jax.random.PRNGKey(1)), one, log_eta_e, data))
+    assert np.abs(fresh - expected).max() > 1e-2
+
   def test_phase_step_without_jit(self):
     """A phase step also runs op by op (jax.disable_jit), with the same shapes."""
     tr, data = self.tr, self.data

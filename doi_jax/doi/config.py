@@ -46,6 +46,11 @@ class DOIConfig:
   from a walking policy as far as its ratios ask; `random` = a fresh initialisation (the paper's). The policy does
   not feed back into η_z, so this changes only how many BC steps a skill needs to do what its η_z weights: on the
   CPU default the ε = 0 skills' |vx − 1| went from 0.66–0.88 (random) to π_E's level (docs/why_policies_walk.md)."""
+  skill_value_init: Literal["zero", "random"] = "random"
+  """How the skill values V_z start: `random` = flax's initialisation; `zero` = the output layer's weights and bias
+  zero, so V_z ≡ 0 and, at σ = 1, e_z = log η_E: every skill starts with η_z = η_E, the optimum of ε = 0 (the skill
+  reward log η_E is R_E shaped by V_E, so V_z's optimum there is a constant), and Phase 1 learns only what the
+  discriminator term changes. A random V_z starts as a random shaping term that Phase 1's few steps do not remove."""
   value_hidden: tuple[int, ...] = (256, 256)
   """Hidden sizes of the value nets V_z and V_E (ReLU)."""
   policy_hidden: tuple[int, ...] = (256, 256)
@@ -218,7 +223,7 @@ HalfCheetah mixture, against 93 / 113 / 114 (seeds 0 / 1 / 2) with this one (exp
 
 NAMED = {"default": DEFAULT, "paper": PAPER, "d4rl": D4RL, "d4rl_cpu": D4RL_CPU}
 
-BEFORE_FIELD = {"skill_reward": "eq19", "skill_policy_init": "random"}
+BEFORE_FIELD = {"skill_reward": "eq19", "skill_policy_init": "random", "skill_value_init": "random"}
 """Fields added since runs were first recorded, with the value that a record lacking them was trained under."""
 
 

@@ -327,6 +327,11 @@ class Trainer:
     d, p = jnp.zeros((1, self.obs_dim)), jnp.zeros((1, self.disc_proj_dim))
     mu = jnp.full((cfg.num_skills,), cfg.mu_init, jnp.float32)
     values = self.value_net.init(k1, d)
+    if cfg.skill_value_init == "zero":  # V_z ≡ 0: the last layer's kernel and bias (the sorted names' last)
+      last = sorted(values["params"]["values"], key=lambda n: int(n.split("_")[-1]))[-1]
+      layer = values["params"]["values"][last]
+      values = {**values, "params": {**values["params"], "values": {
+          **values["params"]["values"], last: jax.tree.map(jnp.zeros_like, layer)}}}
     if not self.use_disc:
       # SMODICE†: every skill solves the same problem (R_z = log η_E); one shared initialisation
       # makes them identical, so η_z is one answer for all z rather than Z noisy copies of it.
