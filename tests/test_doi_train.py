@@ -137,6 +137,25 @@ class TestShapes(chex.TestCase):
     fresh = np.asarray(tr.skill_log_ratios(tr.init_doi(jax.random.PRNGKey(1)), one, log_eta_e, data))
     assert np.abs(fresh - expected).max() > 1e-2
 
+  def test_bc_weight_clip_caps_only_the_policies_weights(self):
+    """bc_weight_clip C: the policies' BC weighs rows by min(η, C) — the same step as feeding clipped weights — while
+    the discriminator in the same Phase-2 step still sees η; 0 leaves η as it is."""
+    from doi_jax.doi.trainer import get_trainer
+    tr, data = self.tr, self.data
+    eta = jnp.asarray([[0.1, 1.0, 5.0, 40.0]])
+    np.testing.assert_array_equal(np.asarray(tr.bc_weights(eta)), np.asarray(eta))
+    tc = get_trainer(dataclasses.replace(TINY_CFG, bc_weight_clip=2.0), tr.obs_dim, tr.act_dim, tr.proj_dim,
+                     tr.num_rows, tr.mesh)
+    np.testing.assert_allclose(np.asarray(tc.bc_weights(eta)), [[0.1, 1.0, 2.0, 2.0]], rtol=1e-6)
+    st = tc.init_doi(jax.random.PRNGKey(1))
+    key, t = jax.random.PRNGKey(2), jnp.int32(0)
+    new, _ = tc.outer_step(st, t, jnp.float32(1.0), jnp.float32(jnp.nan), self.log_eta_e * 3.0, data, key)
+    ref, _ = tr.outer_step(st, t, jnp.float32(1.0), jnp.float32(jnp.nan), self.log_eta_e * 3.0, data, key)
+    chex.assert_trees_all_close(new.disc.params, ref.disc.params)   # the discriminator is trained on η
+    chex.assert_trees_all_close(new.value.params, ref.value.params)
+    diff = jax.tree.map(lambda a, b: float(jnp.abs(a - b).max()), new.policy.params, ref.policy.params)
+    assert max(jax.tree.leaves(diff)) > 1e-6                            # the policy on min(η, 2)
+
   def test_phase_step_without_jit(self):
     """A phase step also runs op by op (jax.disable_jit), with the same shapes."""
     tr, data = self.tr, self.data

@@ -51,6 +51,12 @@ class DOIConfig:
   zero, so V_z ≡ 0 and, at σ = 1, e_z = log η_E: every skill starts with η_z = η_E, the optimum of ε = 0 (the skill
   reward log η_E is R_E shaped by V_E, so V_z's optimum there is a constant), and Phase 1 learns only what the
   discriminator term changes. A random V_z starts as a random shaping term that Phase 1's few steps do not remove."""
+  bc_weight_clip: float = 0.0
+  """If > 0: the weighted BC of π_E and of the skills weighs each row by min(η, C) instead of η (η has mean 1 over
+  D_O; the ratios themselves, the discriminator's weights and every offline metric keep η). DICE ratios are heavy-
+  tailed: on a Walker2d mixture η_E's effective sample size was 0.25 % of the rows (max 6.8e3), and π_E fell or
+  walked by the BC seed (normalised score 113 / 78); with C = 30 (ESS 5 %, 85 % of the mass still on the expert's
+  rows against 89 %) it scored 111 on both (experiments/results/d4rl_cpu/). 0 = off (SMODICE's)."""
   value_hidden: tuple[int, ...] = (256, 256)
   """Hidden sizes of the value nets V_z and V_E (ReLU)."""
   policy_hidden: tuple[int, ...] = (256, 256)
@@ -181,7 +187,7 @@ class DOIConfig:
         finite(f.name, 0.0, strict=True)
     for name in ("expert_reward_scale", "expert_reward_scale_max", "log_ratio_clip", "mu_clip"):
       finite(name, 0.0, strict=True)
-    for name in ("gp_weight", "disdain_scale", "disc_reward_scale", "expert_reward_gap"):
+    for name in ("gp_weight", "disdain_scale", "disc_reward_scale", "expert_reward_gap", "bc_weight_clip"):
       finite(name, 0.0, strict=False)
     if not math.isfinite(self.mu_init):
       raise UserError(f"--mu-init {self.mu_init}: must be a finite number")
@@ -223,7 +229,8 @@ HalfCheetah mixture, against 93 / 113 / 114 (seeds 0 / 1 / 2) with this one (exp
 
 NAMED = {"default": DEFAULT, "paper": PAPER, "d4rl": D4RL, "d4rl_cpu": D4RL_CPU}
 
-BEFORE_FIELD = {"skill_reward": "eq19", "skill_policy_init": "random", "skill_value_init": "random"}
+BEFORE_FIELD = {"skill_reward": "eq19", "skill_policy_init": "random", "skill_value_init": "random",
+                "bc_weight_clip": 0.0}
 """Fields added since runs were first recorded, with the value that a record lacking them was trained under."""
 
 

@@ -302,7 +302,8 @@ class Trainer:
 
     def bc_batch(k):
       i = self.sample(k, self.num_rows, b)
-      return {"obs": data.obs[i], "actions": data.actions[i], "weights": jnp.exp(log_eta_e[i])[None]}
+      return {"obs": data.obs[i], "actions": data.actions[i],
+              "weights": self.bc_weights(jnp.exp(log_eta_e[i]))[None]}
     pol, m_pol = self._scan_log(self.steps["policy"], es.policy, bc_batch, k3, cfg.expert_policy_steps)
     es = es.replace(policy=pol)
     metrics = {"classifier/loss": m_cls["loss"], "classifier/accuracy": m_cls["accuracy"],
@@ -311,6 +312,12 @@ class Trainer:
                "expert_ratio/ess_share": jnp.broadcast_to(dice.effective_sample_share(log_eta_e), m_cls["loss"].shape),
                "expert_value/loss": m_val["loss"], "expert_policy/loss": m_pol["loss"]}
     return es, metrics, log_eta_e
+
+  def bc_weights(self, eta: jax.Array) -> jax.Array:
+    """The weights of the policies' BC: η, or min(η, bc_weight_clip) (η stays what the ratios and the
+    discriminator use)."""
+    c = self.cfg.bc_weight_clip
+    return jnp.minimum(eta, c) if c > 0 else eta
 
   def _scan_log(self, step, learner, make_batch, key, num_steps, with_index: bool = False):
     """Like scan_steps but keeps the per-step metrics (the pre-compute logs its curves)."""
@@ -420,7 +427,7 @@ class Trainer:
       md = {}
       if self.use_disc:
         disc, md = self.steps["disc"](disc, batch, key)
-      pol, mp = self.steps["policy"](pol, batch, key)
+      pol, mp = self.steps["policy"](pol, {**batch, "weights": self.bc_weights(batch["weights"])}, key)
       return (disc, pol), {"disc": md, "policy": mp}
     (disc, pol), m2 = self.scan_steps(p2_step, (st.disc, st.policy), p2_batch, k2, cfg.grad_steps)
 
