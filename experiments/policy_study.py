@@ -30,6 +30,8 @@ Variants (any subset, in order):
                      skill's policy does with as many BC steps as π_E gets (e.g. run:1:0 = second ε, skill 0)
   NAME+noprev        NAME with the previous action masked in the observation (train and rollout)
   NAME+clipC         NAME's weights (mean 1 over D_O) clipped at C, then renormalised (e.g. eta+clip20)
+  NAME+resample      BC on rows drawn with probability ∝ NAME's weights, unweighted (the same objective in
+                     expectation, without the variance of a few heavy rows per batch); modifiers combine (a+b)
 
 Any other option is a DOI config override of --config (as `doi train` takes them), e.g.
 `--policy-hidden 256 256 --batch-size 512`: one setting changed at a time against the same baseline.
@@ -60,12 +62,17 @@ _ETA = re.compile(r"^eta(?:_gp(?P<gp>[0-9.]+))?(?:_k(?P<k>[0-9.]+))?(?:_gap(?P<g
 
 def parse_variant(name: str) -> dict:
   """'eta_gp0+noprev' -> {'name', 'weights': 'eta'|'expert_rows'|..., 'gp', 'vscale', 'late', 'noprev'}."""
-  base, _, flag = name.partition("+")
-  clip = re.fullmatch(r"clip([0-9.]+)", flag)
-  if flag not in ("", "noprev") and not (clip and float(clip[1]) > 0):
-    raise UserError(f"--variants {name}: unknown modifier {flag!r} (known: noprev, clipC with C > 0)")
-  out = {"name": name, "noprev": flag == "noprev", "clip": float(clip[1]) if clip else None, "gp": None, "k": None, "gap": None, "vscale": 1.0,
-         "late": False}
+  base, *flags = name.split("+")
+  out = {"name": name, "noprev": False, "clip": None, "resample": False, "gp": None, "k": None, "gap": None,
+         "vscale": 1.0, "late": False}
+  for flag in flags:
+    clip = re.fullmatch(r"clip([0-9.]+)", flag)
+    if flag in ("noprev", "resample"):
+      out[flag] = True
+    elif clip and float(clip[1]) > 0:
+      out["clip"] = float(clip[1])
+    else:
+      raise UserError(f"--variants {name}: unknown modifier {flag!r} (known: noprev, resample, clipC with C > 0)")
   m = _ETA.match(base)
   if m:
     out["weights"] = "eta"
@@ -154,7 +161,7 @@ def study(args, variants) -> int:
   from doi_jax.metrics import mean_ci95
   from doi_jax.doi.config import NAMED
   from doi_jax.doi.networks import tanh_gaussian_sample
-  from doi_jax.doi.trainer import Normalizer, Trainer, make_mesh, put_data
+  from doi_jax.doi.trainer import Normalizer, Trainer, draw_rows, make_mesh, put_data
 
   data_dir = Path(args.data)
   off, ex = load_pair(data_dir)
@@ -252,15 +259,19 @@ def study(args, variants) -> int:
   init = tr.init_expert(jax.random.PRNGKey(args.seed)).policy
   step = tr.steps["policy"]
 
+  resample = jnp.asarray([v["resample"] for v in variants])
+  cdf_all = jnp.cumsum(w_all / jnp.max(w_all, axis=1, keepdims=True), axis=1)       # [V, N]
+
   def train_all(key):
     def body(learners, k):
-      i = tr.sample(k, tr.num_rows, cfg.batch_size)
-      obs, act = data.obs[i], data.actions[i]
+      i = tr.sample(k, tr.num_rows, cfg.batch_size)  # as before resampling existed: earlier studies' batches
 
-      def one(l, m, w):
-        l, met = step(l, {"obs": obs * m, "actions": act, "weights": w[i][None]}, k)
+      def one(l, m, w, cdf, rs):
+        j = jnp.where(rs, draw_rows(jax.random.fold_in(k, 1), cdf, (cfg.batch_size,)), i)
+        l, met = step(l, {"obs": data.obs[j] * m, "actions": data.actions[j],
+                          "weights": jnp.where(rs, 1.0, w[j])[None]}, k)
         return l, met["loss"]
-      return jax.vmap(one)(learners, masks, w_all)
+      return jax.vmap(one)(learners, masks, w_all, cdf_all, resample)
     learners = jax.tree.map(lambda x: jnp.broadcast_to(x, (len(variants),) + x.shape), init)
     learners, loss = jax.lax.scan(body, learners, jax.random.split(key, steps))
     return learners, loss

@@ -156,6 +156,38 @@ class TestShapes(chex.TestCase):
     diff = jax.tree.map(lambda a, b: float(jnp.abs(a - b).max()), new.policy.params, ref.policy.params)
     assert max(jax.tree.leaves(diff)) > 1e-6                            # the policy on min(η, 2)
 
+  def test_resampled_bc_draws_rows_in_proportion_to_the_weights(self):
+    """bc_sampling "resample": rows are drawn ∝ w (a zero-weight row never), and a per-skill batch [Z, B, ·] gives
+    each skill the log-likelihood of its own rows; an outer step and the pre-compute run with it under jit."""
+    from doi_jax.doi import policy
+    from doi_jax.doi.trainer import draw_rows, get_trainer
+    tr, data = self.tr, self.data
+    w = jnp.asarray([0.0, 1.0, 0.0, 3.0, 0.5])
+    i = np.asarray(draw_rows(jax.random.PRNGKey(0), jnp.cumsum(w), (200000,)))
+    freq = np.bincount(i, minlength=5) / i.size
+    np.testing.assert_allclose(freq, np.asarray(w) / 4.5, atol=5e-3)
+    assert freq[0] == freq[2] == 0.0
+    z = TINY_CFG.num_skills
+    st = tr.init_doi(jax.random.PRNGKey(1))
+    obs = jnp.stack([data.obs[:6], data.obs[6:12]])
+    act = jnp.stack([data.actions[:6], data.actions[6:12]])
+    per_skill = policy.skill_log_probs(st.policy.params, tr.policy_net.apply, obs, act, z)
+    for k in range(z):
+      shared = policy.skill_log_probs(st.policy.params, tr.policy_net.apply, obs[k], act[k], z)
+      np.testing.assert_allclose(np.asarray(per_skill[k]), np.asarray(shared[k]), rtol=1e-5, atol=1e-5)
+    cfg = dataclasses.replace(TINY_CFG, bc_sampling="resample")
+    rs = get_trainer(cfg, tr.obs_dim, tr.act_dim, tr.proj_dim, tr.num_rows, tr.mesh)
+    es, _, log_eta_e = rs.precompute_jit(jax.random.PRNGKey(0), data)
+    new, m = jax.jit(lambda s: rs.outer_step(s, jnp.int32(0), jnp.float32(1.0), jnp.float32(jnp.nan), log_eta_e,
+                                             data, jax.random.PRNGKey(2)))(st)
+    chex.assert_trees_all_equal_shapes_and_dtypes(new, st)
+    chex.assert_tree_all_finite((es.policy.params, new, m))
+    ref, _ = tr.outer_step(st, jnp.int32(0), jnp.float32(1.0), jnp.float32(jnp.nan), log_eta_e, data,
+                           jax.random.PRNGKey(2))
+    chex.assert_trees_all_close(new.value.params, ref.value.params)  # only the policies' batches differ
+    diff = jax.tree.map(lambda a, b: float(jnp.abs(a - b).max()), new.policy.params, ref.policy.params)
+    assert max(jax.tree.leaves(diff)) > 1e-6
+
   def test_phase_step_without_jit(self):
     """A phase step also runs op by op (jax.disable_jit), with the same shapes."""
     tr, data = self.tr, self.data

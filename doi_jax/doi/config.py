@@ -57,6 +57,12 @@ class DOIConfig:
   tailed: on a Walker2d mixture η_E's effective sample size was 0.25 % of the rows (max 6.8e3), and π_E fell or
   walked by the BC seed (normalised score 113 / 78); with C = 30 (ESS 5 %, 85 % of the mass still on the expert's
   rows against 89 %) it scored 111 on both (experiments/results/d4rl_cpu/). 0 = off (SMODICE's)."""
+  bc_sampling: Literal["weighted", "resample"] = "weighted"
+  """How the policies' BC estimates E_{D_O}[w log π]: `weighted` = uniform rows, each weighed by w (SMODICE's);
+  `resample` = rows drawn with probability ∝ w, unweighted (π_E's from all of D_O, each skill's from the outer
+  step's statistics rows ∝ its own η_z). The objective is the same; where a few rows carry most of w (η_E's
+  effective sample size 0.1-0.5 % of the rows on a Walker2d mixture) a uniform batch of 256 holds about one of
+  them, and resampling removes that variance. w is η, or min(η, bc_weight_clip) if that is set."""
   value_hidden: tuple[int, ...] = (256, 256)
   """Hidden sizes of the value nets V_z and V_E (ReLU)."""
   policy_hidden: tuple[int, ...] = (256, 256)
@@ -230,7 +236,7 @@ HalfCheetah mixture, against 93 / 113 / 114 (seeds 0 / 1 / 2) with this one (exp
 NAMED = {"default": DEFAULT, "paper": PAPER, "d4rl": D4RL, "d4rl_cpu": D4RL_CPU}
 
 BEFORE_FIELD = {"skill_reward": "eq19", "skill_policy_init": "random", "skill_value_init": "random",
-                "bc_weight_clip": 0.0}
+                "bc_weight_clip": 0.0, "bc_sampling": "weighted"}
 """Fields added since runs were first recorded, with the value that a record lacking them was trained under."""
 
 

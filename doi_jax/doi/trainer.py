@@ -300,10 +300,15 @@ class Trainer:
     es = es.replace(value=val)
     log_eta_e = self.expert_log_ratios(es, data)
 
+    bc_w = self.bc_weights(jnp.exp(log_eta_e))
+    cdf = jnp.cumsum(bc_w / jnp.max(bc_w)) if cfg.bc_sampling == "resample" else None
+
     def bc_batch(k):
+      if cdf is not None:  # rows ∝ w, unweighted
+        i = self.shard_rows(draw_rows(k, cdf, (b,)))
+        return {"obs": data.obs[i], "actions": data.actions[i], "weights": jnp.ones((1, b))}
       i = self.sample(k, self.num_rows, b)
-      return {"obs": data.obs[i], "actions": data.actions[i],
-              "weights": self.bc_weights(jnp.exp(log_eta_e[i]))[None]}
+      return {"obs": data.obs[i], "actions": data.actions[i], "weights": bc_w[i][None]}
     pol, m_pol = self._scan_log(self.steps["policy"], es.policy, bc_batch, k3, cfg.expert_policy_steps)
     es = es.replace(policy=pol)
     metrics = {"classifier/loss": m_cls["loss"], "classifier/accuracy": m_cls["accuracy"],
@@ -422,12 +427,23 @@ class Trainer:
       return {"obs": data.obs[i], "actions": data.actions[i], "proj": data.disc_proj[i],
               "weights": jnp.exp(eta_rows(i))}
 
+    if cfg.bc_sampling == "resample":  # each skill's BC rows drawn ∝ its (capped) η_z over the statistics rows
+      w_s = self.bc_weights(jnp.exp(log_eta))                                  # [Z, S]
+      cdf_s = jnp.cumsum(w_s / jnp.max(w_s, axis=1, keepdims=True), axis=1)
+
+    def policy_batch(batch, key):
+      if cfg.bc_sampling != "resample":
+        return {**batch, "weights": self.bc_weights(batch["weights"])}
+      j = rows[jax.vmap(lambda c, k: draw_rows(k, c, (cfg.batch_size,)))(
+          cdf_s, jax.random.split(jax.random.fold_in(key, 7), z))]                # [Z, B]
+      return {"obs": data.obs[j], "actions": data.actions[j], "weights": jnp.ones(j.shape)}
+
     def p2_step(carry, batch, key):
       disc, pol = carry
       md = {}
       if self.use_disc:
         disc, md = self.steps["disc"](disc, batch, key)
-      pol, mp = self.steps["policy"](pol, {**batch, "weights": self.bc_weights(batch["weights"])}, key)
+      pol, mp = self.steps["policy"](pol, policy_batch(batch, key), key)
       return (disc, pol), {"disc": md, "policy": mp}
     (disc, pol), m2 = self.scan_steps(p2_step, (st.disc, st.policy), p2_batch, k2, cfg.grad_steps)
 
@@ -470,6 +486,12 @@ class Trainer:
     """log η [E, Z, N] of the sweep's states."""
     del epsilon
     return jax.vmap(lambda s, f: self.skill_log_ratios(s, f, log_eta_e, data))(states, fixed_sigma)
+
+
+def draw_rows(key: jax.Array, cdf: jax.Array, shape: tuple[int, ...]) -> jax.Array:
+  """Row indices drawn with probability ∝ the increments of `cdf` (a cumulative sum of non-negative weights)."""
+  u = jax.random.uniform(key, shape, cdf.dtype) * cdf[-1]
+  return jnp.minimum(jnp.searchsorted(cdf, u, side="right"), cdf.shape[0] - 1)
 
 
 @functools.lru_cache(maxsize=8)
