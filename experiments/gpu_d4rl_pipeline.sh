@@ -7,7 +7,8 @@
 # per skill, ψ distances, torso-height spread, figures and a strip video). What exists so far is packed into
 # $OUT/d4rl_results.tgz after every call (config.json, metrics, precompute.json, eval.json, report.md, figures).
 # Environment (optional): DATA (data/d4rl, as gpu_d4rl_collect.sh), RUNS (runs/d4rl), CONFIG (d4rl; d4rl_cpu
-# with NO_GPU_SETUP=1 for a CPU run), TRAIN_ARGS and EVAL_ARGS (word-split, added to every doi train / doi eval; a
+# with NO_GPU_SETUP=1 for a CPU run), TRAIN_ARGS and EVAL_ARGS (word-split, added to every doi train / doi eval after
+# the env's own options of doi_jax/doi/config.py ENV_TRAIN_ARGS; a
 # later option wins, e.g. EVAL_ARGS="--episodes 8"), PY (python3).
 set -uo pipefail
 budget=${1:-540}
@@ -38,9 +39,11 @@ for env in "${envs_list[@]}"; do
   if [ ! -e "$data/expert.hdf5" ]; then
     echo "[$env] no data at $data: run experiments/gpu_d4rl_collect.sh first" | tee -a "$log"; status=2; continue
   fi
+  # the env's own measured options (doi_jax/doi/config.py ENV_TRAIN_ARGS), e.g. walker2d's --bc-weight-clip 10
+  env_args=$($PY -c "import sys; from doi_jax.doi.config import env_train_args; print(' '.join(env_train_args(sys.argv[1])))" "$env")
   # shellcheck disable=SC2086
   stage "$env train" "$run/ratios.npz" $PY -m doi_jax.cli train --data "$data" --config "$CONFIG" --out "$run" \
-      --epsilon 0 0.5 1 2 4 --no-progress ${TRAIN_ARGS:-} \
+      --epsilon 0 0.5 1 2 4 --no-progress $env_args ${TRAIN_ARGS:-} \
     && stage "$env eval" "$run/report.md" $PY -m doi_jax.cli eval --run "$run" --data "$data" --episodes 32 \
       --video-format gif ${EVAL_ARGS:-}
   rc=$?

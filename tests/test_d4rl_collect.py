@@ -74,11 +74,23 @@ def collection(tmp_path_factory):
                      text=True, timeout=900)
   assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-6000:]
   seen = json.loads(next(line for line in r.stdout.splitlines() if line.startswith("SEEN "))[5:])
+  seen["next_commands"] = [line for line in r.stdout.splitlines() if line.startswith("next: doi train")]
   return root, seen
 
 
 def _results(folder):
   return json.loads((folder / "collect.json").read_text())["results"]
+
+
+def test_next_command_names_the_envs_measured_train_options(collection):
+  """`doi collect --env walker2d` ends with the `doi train` command to run next, with walker2d's own options
+  (doi_jax/doi/config.py ENV_TRAIN_ARGS); an env without any gets none."""
+  from doi_jax.doi.config import env_train_args
+  _, seen = collection
+  assert len(seen["next_commands"]) == 5
+  assert env_train_args("walker2d") == ("--bc-weight-clip", "10") and env_train_args("halfcheetah") == ()
+  for line in seen["next_commands"]:
+    assert "--config d4rl --bc-weight-clip 10 --out RUN" in line
 
 
 def test_ppo_run_keeps_its_checkpoints(collection):
@@ -231,14 +243,17 @@ def test_policy_study_runs_on_d4rl_data_and_reports_the_normalised_score(collect
   out = tmp_path / "study.json"
   env = dict(os.environ, JAX_PLATFORMS="cpu", XLA_FLAGS=FAST_XLA)
   r = subprocess.run([sys.executable, str(ROOT / "experiments" / "policy_study.py"), "--data", str(root / "mixture"),
-                      "--variants", "eta", "expert_rows", "--episodes", "2", "--out", str(out),
+                      "--variants", "eta", "expert_rows", "eta+clip5+resample", "--episodes", "2", "--out", str(out),
                       "--classifier-steps", "3", "--expert-value-steps", "3", "--expert-policy-steps", "3",
                       "--batch-size", "16", "--projection", "8,0"], env=env, capture_output=True, text=True,
                      timeout=600)
   assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
   ref = _results(root / "mixture")["reference_returns"]
   study = json.loads(out.read_text())
-  assert [v["name"] for v in study["variants"]] == ["eta", "expert_rows"] and study["projection"] == [8, 0]
+  assert [v["name"] for v in study["variants"]] == ["eta", "expert_rows", "eta+clip5+resample"]
+  assert study["projection"] == [8, 0]
+  clipped = study["variants"][2]
+  assert clipped["clip"] == 5.0 and clipped["resample"] and clipped["weight_report"]["ess_share"] > 0
   for v in study["variants"]:
     o = v["online"]["mean"]
     assert o["vel_err"] is None and 0 < o["length"] <= T

@@ -53,6 +53,7 @@ from doi_jax import configs, runs
 from doi_jax.collection.ppo_expert import OutOfTime, PPOConfig, published
 from doi_jax.collection import ppo_expert
 from doi_jax.errors import UserError
+from doi_jax.doi.config import env_train_args
 
 PROG = "doi collect"
 DESCRIPTION = ("D4RL-like datasets for walker2d, halfcheetah, ant: train an expert with Brax's PPO on the MJX env "
@@ -440,11 +441,12 @@ def main(argv: list[str]) -> int:
     print(f"{PROG}: {e}", file=sys.stderr)
     return EXIT_OUT_OF_TIME
   ref = res["reference_returns"]
+  extra = "".join(f" {a}" for a in env_train_args(cmd.cfg.env))
   print(f"{PROG}: {cmd.cfg.env} {cmd.cfg.recipe}: wrote {cmd.out}/offline.hdf5 ({res['rows']['offline']} rows, "
         f"{res['rows']['offline_expert']} expert) and {cmd.out}/expert.hdf5 ({res['rows']['expert']} rows) in "
         f"{res['seconds']['total']:.0f} s (training {res['seconds']['train']:.0f} s); returns: random "
         f"{ref['random']:.1f}, medium {res['medium']['return']:.1f}, expert {ref['expert']:.1f}\n"
-        f"next: doi train --data {cmd.out} --config d4rl --out RUN --epsilon 0 0.5 1 2 4   "
+        f"next: doi train --data {cmd.out} --config d4rl{extra} --out RUN --epsilon 0 0.5 1 2 4   "
         f"(on 2 CPU cores: --config d4rl_cpu)")
   return 0
 

@@ -50,19 +50,25 @@ class DOIConfig:
   """How the skill values V_z start: `random` = flax's initialisation; `zero` = the output layer's weights and bias
   zero, so V_z ≡ 0 and, at σ = 1, e_z = log η_E: every skill starts with η_z = η_E, the optimum of ε = 0 (the skill
   reward log η_E is R_E shaped by V_E, so V_z's optimum there is a constant), and Phase 1 learns only what the
-  discriminator term changes. A random V_z starts as a random shaping term that Phase 1's few steps do not remove."""
+  discriminator term changes. A random V_z starts as a random shaping term that Phase 1's few steps do not remove.
+  On the CPU Walker2d mixture the ε = 0 skills scored 23-63 (normalised) with `random` and 72-97 with `zero` (seed 0;
+  no better at ε ≥ 0.5; experiments/results/d4rl_cpu/)."""
   bc_weight_clip: float = 0.0
   """If > 0: the weighted BC of π_E and of the skills weighs each row by min(η, C) instead of η (η has mean 1 over
   D_O; the ratios themselves, the discriminator's weights and every offline metric keep η). DICE ratios are heavy-
-  tailed: on a Walker2d mixture η_E's effective sample size was 0.25 % of the rows (max 6.8e3), and π_E fell or
-  walked by the BC seed (normalised score 113 / 78); with C = 30 (ESS 5 %, 85 % of the mass still on the expert's
-  rows against 89 %) it scored 111 on both (experiments/results/d4rl_cpu/). 0 = off (SMODICE's)."""
+  tailed: on a Walker2d mixture η_E's effective sample size was 0.1-0.5 % of the rows, and π_E walked or fell by the
+  seed (normalised 113 / 78 / 0.5 on seeds 0-2); with C = 10 (ESS 9 %, 83 % of the mass still on the expert's rows
+  against 89 %) it scored 111 / 112 on seeds 1 / 2, and a whole run's skills walked (experiments/results/d4rl_cpu/).
+  It biases the BC toward D_O, and where a few heavy rows carry a rare, needed action it costs π_E (HalfCheetah: 14.7
+  against 92.0 on one seed; Solo12: |vx − 1| 0.58 against 0.23). 0 = off (SMODICE's); see ENV_TRAIN_ARGS."""
   bc_sampling: Literal["weighted", "resample"] = "weighted"
   """How the policies' BC estimates E_{D_O}[w log π]: `weighted` = uniform rows, each weighed by w (SMODICE's);
   `resample` = rows drawn with probability ∝ w, unweighted (π_E's from all of D_O, each skill's from the outer
   step's statistics rows ∝ its own η_z). The objective is the same; where a few rows carry most of w (η_E's
   effective sample size 0.1-0.5 % of the rows on a Walker2d mixture) a uniform batch of 256 holds about one of
-  them, and resampling removes that variance. w is η, or min(η, bc_weight_clip) if that is set."""
+  them, and resampling removes that variance. w is η, or min(η, bc_weight_clip) if that is set. There π_E scored
+  89 / 51 resampled against 78 / 0.5 weighted (seeds 1 / 2; the cap of 10: 111 / 112), on HalfCheetah 108 against
+  100 (experiments/results/d4rl_cpu/)."""
   value_hidden: tuple[int, ...] = (256, 256)
   """Hidden sizes of the value nets V_z and V_E (ReLU)."""
   policy_hidden: tuple[int, ...] = (256, 256)
@@ -234,6 +240,18 @@ that η_E collapses onto a handful of rows (effective sample size < 0.05 %) and 
 HalfCheetah mixture, against 93 / 113 / 114 (seeds 0 / 1 / 2) with this one (experiments/results/d4rl_cpu/)."""
 
 NAMED = {"default": DEFAULT, "paper": PAPER, "d4rl": D4RL, "d4rl_cpu": D4RL_CPU}
+
+ENV_TRAIN_ARGS: dict[str, tuple[str, ...]] = {"walker2d": ("--bc-weight-clip", "10")}
+"""`doi train` options measured to matter for one env beyond its named config, which `doi collect --env NAME` prints
+in its next command (and experiments/gpu_d4rl_pipeline.sh passes). Walker2d: η's effective sample size is 0.1-0.5 %
+of the rows, and its BC walks or falls by the seed; with min(η, 10) π_E and every skill of ε ≤ 2 walk on two seeds
+of the CPU mixture (experiments/results/d4rl_cpu/). The same cap cost π_E on HalfCheetah (14.7 against 92.0 on one
+seed) and on Solo12 (|vx − 1| 0.58 against 0.23), so it is not in a named config."""
+
+
+def env_train_args(env: str | None) -> tuple[str, ...]:
+  """The extra `doi train` options of ENV_TRAIN_ARGS for `env` (none for an env without any)."""
+  return ENV_TRAIN_ARGS.get(env or "", ())
 
 BEFORE_FIELD = {"skill_reward": "eq19", "skill_policy_init": "random", "skill_value_init": "random",
                 "bc_weight_clip": 0.0, "bc_sampling": "weighted"}
