@@ -36,6 +36,8 @@ class MLP(nn.Module):
   out: int
   activation: str = "relu"
   out_scale: float | None = None
+  zero_out: bool = False
+  """The last layer's kernel starts at zero (its bias is zero anyway): the MLP starts as the constant 0."""
 
   @nn.compact
   def __call__(self, x: jax.Array) -> jax.Array:
@@ -47,17 +49,18 @@ class MLP(nn.Module):
       out_init = nn.initializers.orthogonal(self.out_scale)
     for h in self.hidden:
       x = act(nn.Dense(h, kernel_init=hidden_init)(x))
-    return nn.Dense(self.out, kernel_init=out_init)(x)
+    return nn.Dense(self.out, kernel_init=nn.initializers.zeros if self.zero_out else out_init)(x)
 
 
-def mlp_family(num: int, hidden: Sequence[int], out: int, activation: str, name: str) -> nn.Module:
+def mlp_family(num: int, hidden: Sequence[int], out: int, activation: str, name: str,
+               zero_out: bool = False) -> nn.Module:
   """`num` independently initialised MLPs as one `nn.vmap`ped module: x [..., in] -> [num, ..., out].
 
   Parameters carry a leading axis of size `num`; call it inside a parent's `nn.compact` method.
   """
   family = nn.vmap(MLP, variable_axes={"params": 0}, split_rngs={"params": True},
                    in_axes=None, out_axes=0, axis_size=num)
-  return family(tuple(hidden), out, activation, name=name)
+  return family(tuple(hidden), out, activation, zero_out=zero_out, name=name)
 
 
 # --- densities -----------------------------------------------------------------------------------

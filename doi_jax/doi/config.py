@@ -253,6 +253,7 @@ def env_train_args(env: str | None) -> tuple[str, ...]:
   """The extra `doi train` options of ENV_TRAIN_ARGS for `env` (none for an env without any)."""
   return ENV_TRAIN_ARGS.get(env or "", ())
 
+
 BEFORE_FIELD = {"skill_reward": "eq19", "skill_policy_init": "random", "skill_value_init": "random",
                 "bc_weight_clip": 0.0, "bc_sampling": "weighted"}
 """Fields added since runs were first recorded, with the value that a record lacking them was trained under."""

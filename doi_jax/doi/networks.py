@@ -22,13 +22,15 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
 
 class SkillValues(nn.Module):
-  """V_z(s) for every skill: obs [..., D] -> [Z, ...], one independent MLP per skill."""
+  """V_z(s) for every skill: obs [..., D] -> [Z, ...], one independent MLP per skill (`zero_init`: each starts as
+  V_z ≡ 0)."""
   num_skills: int
   hidden: Sequence[int]
+  zero_init: bool = False
 
   @nn.compact
   def __call__(self, obs: jax.Array) -> jax.Array:
-    return mlp_family(self.num_skills, self.hidden, 1, "relu", name="values")(obs)[..., 0]
+    return mlp_family(self.num_skills, self.hidden, 1, "relu", name="values", zero_out=self.zero_init)(obs)[..., 0]
 
 
 class TanhGaussianPolicy(nn.Module):

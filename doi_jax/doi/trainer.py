@@ -133,7 +133,7 @@ class Trainer:
       raise UserError(f"--batch-size {cfg.batch_size} must be a multiple of the {self.ndev} devices")
     z = cfg.num_skills
     self.use_disc = cfg.variant == "doi"
-    self.value_net = SkillValues(z, cfg.value_hidden)
+    self.value_net = SkillValues(z, cfg.value_hidden, zero_init=cfg.skill_value_init == "zero")
     self.expert_value_net = SkillValues(1, cfg.value_hidden)
     self.policy_net = TanhGaussianPolicy(act_dim, cfg.policy_hidden)
     self.classifier_net = Classifier(cfg.classifier_hidden)
@@ -339,11 +339,6 @@ class Trainer:
     d, p = jnp.zeros((1, self.obs_dim)), jnp.zeros((1, self.disc_proj_dim))
     mu = jnp.full((cfg.num_skills,), cfg.mu_init, jnp.float32)
     values = self.value_net.init(k1, d)
-    if cfg.skill_value_init == "zero":  # V_z ≡ 0: the last layer's kernel and bias (the sorted names' last)
-      last = sorted(values["params"]["values"], key=lambda n: int(n.split("_")[-1]))[-1]
-      layer = values["params"]["values"][last]
-      values = {**values, "params": {**values["params"], "values": {
-          **values["params"]["values"], last: jax.tree.map(jnp.zeros_like, layer)}}}
     if not self.use_disc:
       # SMODICE†: every skill solves the same problem (R_z = log η_E); one shared initialisation
       # makes them identical, so η_z is one answer for all z rather than Z noisy copies of it.
