@@ -25,9 +25,38 @@ doi_jax/domino/config.py). Bad input raises `doi_jax.errors.UserError`.
 from __future__ import annotations
 
 import importlib
+import os
 from typing import Any
 
 __version__ = "0.1.0"
+
+CPU_SCHEDULER_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
+"""Added to XLA_FLAGS on import with jaxlib 0.10 (the CPU lock's version). There, XLA's CPU backend with its
+concurrency-optimised scheduler deadlocks on some large vmapped MJX programs: a walker2d step vmapped over 832 or
+more environments (`doi eval`'s default 32 episodes × 26 policies) never returns, every thread idle, while 820 run.
+With the flag it runs (1024 and 2048 environments checked), about 15 % slower on 416 environments, with the
+same rewards. It is left out when XLA_FLAGS already names the option, with DOI_JAX_XLA_CPU_SCHEDULER=1, and with
+other jaxlib versions (the GPU wheels), where the flag is not known to exist. It affects only the CPU backend."""
+
+
+def _cpu_scheduler_workaround(environ=os.environ) -> bool:
+  """Append CPU_SCHEDULER_FLAG to XLA_FLAGS where it applies (see there); True if it did. XLA reads XLA_FLAGS when
+  the first backend starts, so this must run before the first JAX computation (importing doi_jax does it)."""
+  from importlib import metadata
+  flags = environ.get("XLA_FLAGS", "")
+  if environ.get("DOI_JAX_XLA_CPU_SCHEDULER") == "1" or "xla_cpu_enable_concurrency_optimized_scheduler" in flags:
+    return False
+  try:
+    version = metadata.version("jaxlib")
+  except metadata.PackageNotFoundError:
+    return False
+  if not version.startswith("0.10."):
+    return False
+  environ["XLA_FLAGS"] = f"{flags} {CPU_SCHEDULER_FLAG}".strip()
+  return True
+
+
+_cpu_scheduler_workaround()
 
 __all__ = ["fit", "collect", "load_run", "make_inference_fn", "__version__"]
 
