@@ -78,6 +78,8 @@ def test_walker2d_832_envs_return_on_cpu():
   a hung `doi eval --run WALKER_RUN` at its default 32 episodes."""
   env = {**os.environ, "JAX_PLATFORMS": "cpu"}
   env.pop("DOI_JAX_XLA_CPU_SCHEDULER", None)
+  # Not inherited from this process: the program's own `import doi_jax` has to set it.
+  env["XLA_FLAGS"] = env.get("XLA_FLAGS", "").replace(doi_jax.CPU_SCHEDULER_FLAG, "").strip()
   out = subprocess.run([sys.executable, "-c", PROGRAM], cwd=ROOT, env=env, capture_output=True, text=True,
                        timeout=300)
   assert out.returncode == 0, out.stderr[-2000:]
