@@ -14,6 +14,7 @@ import dataclasses
 import filecmp
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -61,6 +62,9 @@ seen["rc_re_mixture"] = collect.main(common + ["--recipe", "mixture", "--out", s
 for recipe in ("random", "medium", "expert"):
   seen["rc_" + recipe] = collect.main(common + ["--recipe", recipe, "--out", str(root / recipe),
                                                 "--ppo-checkpoint", src])
+# 4. A mixture with an extra expert (this run's own again: any finished run on the env serves), acting by the mean.
+seen["rc_extra"] = collect.main(common + ["--recipe", "mixture", "--out", str(root / "extra"), "--ppo-checkpoint",
+                                          src, "--extra-experts", src, "--deterministic"])
 print("SEEN " + json.dumps(seen))
 """
 
@@ -87,7 +91,7 @@ def test_next_command_names_the_envs_measured_train_options(collection):
   (doi_jax/doi/config.py ENV_TRAIN_ARGS); an env without any gets none."""
   from doi_jax.doi.config import env_train_args
   _, seen = collection
-  assert len(seen["next_commands"]) == 5
+  assert len(seen["next_commands"]) == 6  # one per collection of the module
   assert env_train_args("walker2d") == ("--bc-weight-clip", "10") and env_train_args("halfcheetah") == ()
   for line in seen["next_commands"]:
     assert "--config d4rl --bc-weight-clip 10 --out RUN" in line
@@ -218,6 +222,34 @@ def test_recipes_rows_expert_shares_and_attributes(collection):
   assert res["medium"]["checkpoint"] == want == load_pair(root / "medium")[0].attrs["medium_checkpoint"]
 
 
+def test_extra_experts_fill_their_share_of_the_mixture(collection):
+  """--extra-experts: each extra expert's last checkpoint fills as many D_O windows as the expert, taken from the
+  random part, marked infos/source 1.. and is_expert 0; D_E is the collection's own expert, as without extras."""
+  root, _ = collection
+  src = str(root / "mixture" / "training")
+  offline, expert = load_pair(root / "extra")
+  last = offline.attrs["expert_checkpoint"]
+  k, n = round(SMOKE.offline_episodes * SMOKE.expert_share), SMOKE.offline_episodes
+  window = lambda x: x.reshape(-1, T)[:, 0].tolist()
+  assert window(offline.infos["source"]) == [0] * (n - k) + [1] * k
+  assert window(offline.infos["is_expert"].astype(int)) == [0] * (n - 2 * k) + [1] * k + [0] * k
+  assert window(offline.infos["checkpoint"]) == [-1] * (n - 2 * k) + [last] * 2 * k
+  assert json.loads(offline.attrs["extra_experts"]) == [{"checkpoint": last, "heading_deg": 0.0, "source": 1}]
+  res = _results(root / "extra")
+  assert res["extra_experts"] == [{"source": 1, "checkpoint": last, "heading_deg": 0.0, "from": src, "rows": k * T}]
+  assert res["rows"]["offline_expert"] == k * T
+  # The extra windows act by the extra expert's policy (deterministic here: its tanh(mean)), the random ones do not.
+  import jax
+  policy = jax.tree.map(lambda x: x[0], ppo_expert.load_policies(src, SMOKE.ppo, 17, 6, [last]))
+  act = jax.jit(jax.vmap(lambda o: ppo_expert.make_act(SMOKE.ppo, 17, 6)(policy, o, jax.random.PRNGKey(0), True)))
+  rows = offline.infos["source"] == 1
+  np.testing.assert_allclose(np.asarray(act(offline.observations[rows])), offline.actions[rows], atol=1e-5)
+  rand = offline.infos["checkpoint"] == -1
+  assert np.abs(np.asarray(act(offline.observations[rand])) - offline.actions[rand]).max() > 0.1
+  assert np.all(expert.infos["checkpoint"] == last) and np.all(expert.infos["source"] == 0)
+  assert "source" not in load_pair(root / "mixture")[0].infos  # without extras the files stay as they were
+
+
 def test_reference_returns_are_recorded(collection):
   root, _ = collection
   res = _results(root / "mixture")
@@ -292,6 +324,25 @@ def test_finished_collection_is_reused_and_config_changes_refused(collection, tm
   with pytest.raises(UserError, match="trained on env 'walker2d'.*'halfcheetah'"):
     collect.collect_dataset(tmp_path / "b", "d4rl_smoke", env="halfcheetah", ppo_checkpoint=src, progress=False)
   assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+  # An expert rewarded for another heading is not this collection's expert (it can be an extra one).
+  other = tmp_path / "h90"
+  shutil.copytree(src, other / "training")
+  (other / "collect.json").write_text(json.dumps({"heading_deg": 90.0}))
+  with pytest.raises(UserError, match="rewarded for heading 90 deg.*--heading-deg is 0.*--extra-experts"):
+    collect.collect_dataset(tmp_path / "c", "d4rl_smoke", env=ENV, ppo_checkpoint=str(other / "training"),
+                            progress=False)
+  assert d4rl.trained_heading(other / "training") == 90.0 and d4rl.trained_heading(src) == 0.0
+  # A collection made before a config field existed resumes: the field counts as its default there.
+  old = tmp_path / "old"
+  old.mkdir()
+  meta = json.loads((folder / "collect.json").read_text())
+  for key in ("heading_deg", "extra_experts", "results"):
+    meta.pop(key)
+  (old / "collect.json").write_text(json.dumps(meta))
+  cfg = d4rl.configs.from_dict(d4rl.D4RLCollectConfig, d4rl.runs.comparable(meta))
+  d4rl.prepare_out(old, cfg, force=False)
+  with pytest.raises(UserError, match="different config.*heading_deg"):
+    d4rl.prepare_out(old, dataclasses.replace(cfg, heading_deg=90.0), force=False)
 
 
 # --- no simulation below ------------------------------------------------------------------------------------------
@@ -312,6 +363,12 @@ def test_bad_input_names_the_option(tmp_path):
       (["--env", ENV, "--recipe", "mixture", "--ppo-checkpoint", str(tmp_path / "nope")], "--ppo-checkpoint .*not a"),
       (["--env", ENV, "--recipe", "mixture", "--ppo-checkpoint", str(tmp_path)], "done.json missing"),
       (["--env", ENV, "--recipe", "mixture", "--max-seconds", "-1"], "--max-seconds must be >= 0"),
+      (["--env", ENV, "--recipe", "mixture", "--heading-deg", "90"], "--heading-deg: only ant .* walker2d runs along"),
+      (["--env", "ant", "--recipe", "mixture", "--heading-deg", "nan"], "--heading-deg must be a finite angle"),
+      (["--env", ENV, "--recipe", "random", "--extra-experts", str(tmp_path)], "--extra-experts adds .*'random'"),
+      (["--env", ENV, "--recipe", "mixture", "--extra-experts", "a", "b", "c"], "3 extra expert.*leave no random"),
+      (["--env", ENV, "--recipe", "mixture", "--extra-experts", str(tmp_path / "nope")], "--extra-experts .*not a f"),
+      (["--env", ENV, "--recipe", "mixture", "--extra-experts", str(tmp_path)], "--extra-experts .*done.json miss"),
       (["--env", ENV, "--config", "nope"], "unknown config 'nope'; known: d4rl, d4rl_smoke"),
   ]
   for argv, message in cases:

@@ -317,6 +317,24 @@ def test_ant_contact_forces(rollouts):
   assert touching and set(touching) <= {"front_left_foot", "front_right_foot", "back_left_foot", "back_right_foot"}
 
 
+def test_ant_heading_rewards_the_velocity_along_it():
+  """heading_deg h: the forward term of the reward is the torso's velocity along (cos h, sin h), the rest as gym's;
+  0 (the default) is gym's x velocity. One step of a compiled program (the ant's step, no scan)."""
+  h = 120.0
+  env = envs.make("ant", heading_deg=h)
+  assert envs.make("ant").unwrapped.config.heading_deg == 0.0
+  s = env.reset(jax.random.PRNGKey(3))
+  a = jnp.linspace(-0.8, 0.8, 8)
+  n = jax.jit(env.step, compiler_options=FAST_XLA)(s, a)
+  m = {k: float(v) for k, v in n.metrics.items()}
+  along = m["x_velocity"] * math.cos(math.radians(h)) + m["y_velocity"] * math.sin(math.radians(h))
+  assert abs(m["x_velocity"]) + abs(m["y_velocity"]) > 1e-3  # the step moved the torso
+  assert m["reward_forward"] == pytest.approx(along, abs=1e-5) and m["forward_reward"] == m["reward_forward"]
+  assert float(n.reward) == pytest.approx(along + m["reward_survive"] + m["reward_ctrl"], abs=1e-5)
+  with pytest.raises(UserError, match="heading_deg: must be a finite angle"):
+    envs.make("ant", heading_deg=float("inf"))
+
+
 # --- layouts ----------------------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("name", NAMES)
 def test_layout_matches_model(name):

@@ -205,6 +205,10 @@ def test_env_settings_take_only_the_fields_of_the_env(tmp_path):
   assert evaluate.env_settings(off, d, "solo12_locomotion") == {"randomize": True, "episode_length": 3,
                                                                 "fixed_command": (1.0, 0.0, 0.0)}
   assert evaluate.env_settings(off, d) == evaluate.env_settings(off, d, "solo12_locomotion")
+  # An ant collected for another heading (`doi collect --heading-deg`) is evaluated with that heading's reward.
+  off.attrs["heading_deg"] = 90.0
+  assert evaluate.env_settings(off, d, "ant") == {"episode_length": 3, "heading_deg": 90.0}
+  assert evaluate.env_settings(off, d, "walker2d") == {"episode_length": 3}
 
 
 def test_every_registered_env_is_simulated_and_builtins_have_a_behaviour_statistic():

@@ -102,6 +102,13 @@ class D4RLCollectConfig:
   policies/). '' trains here."""
   seed: int = 0
   """Collection seed (evaluation and rollout keys derive from it)."""
+  heading_deg: float = 0.0
+  """ant only: the direction (degrees from +x towards +y) the expert is rewarded for running in; 0 = gym's +x. A
+  collection for another heading gives an expert to add to a +x mixture with --extra-experts."""
+  extra_experts: tuple[str, ...] = ()
+  """recipe mixture: training/ folders of other finished collections on the same env and networks (e.g. ant experts
+  for other headings); each one's last checkpoint fills as many D_O episodes as the expert (expert_share), taken from
+  the random part, with infos/is_expert 0 and infos/source j + 1. D_E stays this collection's expert."""
 
 
 def _d4rl(env: str) -> D4RLCollectConfig:
@@ -157,9 +164,23 @@ def validate_config(cfg: D4RLCollectConfig) -> None:
     if not 1 <= n < cfg.offline_episodes:
       raise UserError(f"--expert-share {cfg.expert_share} of --offline-episodes {cfg.offline_episodes} gives {n} "
                       "expert episodes: the mixture needs at least one expert and one random episode")
+    if n * (1 + len(cfg.extra_experts)) >= cfg.offline_episodes:
+      raise UserError(f"--extra-experts: {len(cfg.extra_experts)} extra expert(s) of {n} episodes each and the "
+                      f"expert's {n} leave no random episode of --offline-episodes {cfg.offline_episodes}")
+  elif cfg.extra_experts:
+    raise UserError(f"--extra-experts adds episodes to recipe mixture's D_O; --recipe is {cfg.recipe!r}")
   if not 0 < cfg.medium_fraction < 1:
     raise UserError(f"--medium-fraction must be in (0, 1), got {cfg.medium_fraction}")
+  if not np.isfinite(cfg.heading_deg):
+    raise UserError(f"--heading-deg must be a finite angle in degrees, got {cfg.heading_deg}")
+  if cfg.heading_deg != 0.0 and cfg.env != "ant":
+    raise UserError(f"--heading-deg: only ant moves in the plane; {cfg.env} runs along x (leave it 0)")
   ppo_expert.validate(cfg.ppo)
+
+
+def env_overrides(cfg: D4RLCollectConfig) -> dict:
+  """The `envs.make` overrides of the collection's env."""
+  return {"episode_length": cfg.episode_length, **({"heading_deg": cfg.heading_deg} if cfg.heading_deg else {})}
 
 
 def expert_windows(cfg: D4RLCollectConfig) -> int:
@@ -168,14 +189,17 @@ def expert_windows(cfg: D4RLCollectConfig) -> int:
 
 # --- the windows of each file -----------------------------------------------------------------------------------
 
-def plan(cfg: D4RLCollectConfig, medium: int, expert: int) -> dict[str, np.ndarray]:
+def plan(cfg: D4RLCollectConfig, medium: int, expert: int, extra: int = 0) -> dict[str, np.ndarray]:
   """Per-window specs (checkpoint index or -1 = random, deterministic, is_expert) of both files, given the indices
-  of the medium and expert checkpoints. Mixture: the random windows, then the expert's."""
+  of the medium and expert checkpoints and, with --extra-experts, the index of the first extra expert's policy (the
+  others follow it). Mixture: the random windows, then the expert's, then each extra expert's."""
   det = int(cfg.deterministic)
   n = cfg.offline_episodes
+  k = expert_windows(cfg)
   rand, exp = (-1, 0, 0), (expert, det, 1)
+  extras = [(extra + j, det, 0) for j in range(len(cfg.extra_experts)) for _ in range(k)]
   offline = {"random": [rand] * n, "medium": [(medium, det, 0)] * n, "expert": [exp] * n,
-             "mixture": [rand] * (n - expert_windows(cfg)) + [exp] * expert_windows(cfg)}[cfg.recipe]
+             "mixture": [rand] * (n - k - len(extras)) + [exp] * k + extras}[cfg.recipe]
   return {"offline": np.asarray(offline, np.int32).reshape(-1, 3),
           "expert": np.asarray([exp] * cfg.expert_episodes, np.int32).reshape(-1, 3)}
 
@@ -197,11 +221,31 @@ def prepare_out(out: Path, cfg: D4RLCollectConfig, force: bool) -> None:
 
 
 def check_ppo_checkpoint(cfg: D4RLCollectConfig) -> Path | None:
-  """With `ppo_checkpoint`: the finished PPO folder, after checking its env and networks against the config."""
+  """With `ppo_checkpoint`: the finished PPO folder, after checking its env, networks and heading against the
+  config."""
   if not cfg.ppo_checkpoint:
     return None
-  src = Path(cfg.ppo_checkpoint).expanduser()
   opt = f"--ppo-checkpoint {cfg.ppo_checkpoint!r}"
+  src = check_training_folder(cfg, cfg.ppo_checkpoint, opt)
+  if trained_heading(src) != cfg.heading_deg:
+    raise UserError(f"{opt}: its expert was rewarded for heading {trained_heading(src):g} deg, this collection's "
+                    f"--heading-deg is {cfg.heading_deg:g} (pass the same --heading-deg, or add it with "
+                    "--extra-experts)")
+  return src
+
+
+def trained_heading(training: Path) -> float:
+  """The heading (deg) the PPO run in `training` was rewarded for: its collection's collect.json (0 without one)."""
+  try:
+    return float(json.loads((Path(training).parent / "collect.json").read_text()).get("heading_deg", 0.0))
+  except (OSError, json.JSONDecodeError, TypeError, ValueError, AttributeError):
+    return 0.0
+
+
+def check_training_folder(cfg: D4RLCollectConfig, folder: str, opt: str) -> Path:
+  """A finished PPO run's training/ folder (`opt` names the option in errors), checked against the config's env and
+  networks."""
+  src = Path(folder).expanduser()
   if not src.is_dir():
     raise UserError(f"{opt}: not a folder (give the training/ folder of an earlier D4RL collection)")
   if not (src / "done.json").is_file():
@@ -222,6 +266,19 @@ def check_ppo_checkpoint(cfg: D4RLCollectConfig) -> Path | None:
   if not ppo_expert.policy_steps(src):
     raise UserError(f"{opt}: {src / 'policies'} holds no policy checkpoints")
   return src
+
+
+def load_extra_experts(cfg: D4RLCollectConfig, obs_size: int, action_size: int) -> tuple[list, list[dict]]:
+  """--extra-experts: each folder's last policy checkpoint (stacked, leaves [1, ...]) and its record."""
+  stacks, records = [], []
+  for j, folder in enumerate(cfg.extra_experts):
+    src = check_training_folder(cfg, folder, f"--extra-experts {folder!r}")
+    done = json.loads((src / "done.json").read_text())
+    trained = ppo_expert.PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in done["ppo"].items()})
+    last = int(done["checkpoints"][-1])
+    stacks.append(ppo_expert.load_policies(src, trained, obs_size, action_size, [last]))
+    records.append({"source": j + 1, "checkpoint": last, "heading_deg": trained_heading(src)})
+  return stacks, records
 
 
 # --- the collection ---------------------------------------------------------------------------------------------
@@ -264,7 +321,7 @@ def _evaluation(training: Path, chunk_fn, stack, steps: list[int], cfg: D4RLColl
 
 
 def _write(path: Path, specs: np.ndarray, stream: int, chunk_fn, stack, steps, cfg, attrs: dict, progress: bool,
-           interrupt: Callable[[int], None] | None) -> None:
+           interrupt: Callable[[int], None] | None, own: int | None = None) -> None:
   from tqdm import tqdm
   from doi_jax.collection import rollout
   from doi_jax.dataset import DatasetWriter
@@ -272,7 +329,7 @@ def _write(path: Path, specs: np.ndarray, stream: int, chunk_fn, stack, steps, c
       total=len(specs) * cfg.episode_length, desc=path.name, unit="row", disable=not progress,
       dynamic_ncols=True) as bar:
     for rows, spec in rollout.chunks(chunk_fn, stack, specs, cfg.collect_envs, cfg.seed, stream, interrupt):
-      writer.append(rollout.dataset_rows(rows, spec, steps))
+      writer.append(rollout.dataset_rows(rows, spec, steps, own=own))
       bar.update(len(spec) * cfg.episode_length)
 
 
@@ -285,12 +342,14 @@ def collect(cfg: D4RLCollectConfig, out, force: bool = False, progress: bool = T
   `interrupt(file, chunk)` simulates a kill while a file is written (tests)."""
   validate_config(cfg)
   src = check_ppo_checkpoint(cfg)
+  for folder in cfg.extra_experts:
+    check_training_folder(cfg, folder, f"--extra-experts {folder!r}")
   t0 = time.time()
   import envs
   from doi_jax.fileio import write_json
   log = (lambda s: print(f"[{cfg.env} {time.time() - t0:7.1f}s] {s}", file=sys.stderr, flush=True)) if progress \
       else (lambda s: None)
-  env = envs.make(cfg.env, episode_length=cfg.episode_length)
+  env = envs.make(cfg.env, **env_overrides(cfg))
   out = Path(out)
   prepare_out(out, cfg, force)
   training = out / "training"
@@ -314,7 +373,12 @@ def collect(cfg: D4RLCollectConfig, out, force: bool = False, progress: bool = T
   expert = len(steps) - 1
   medium = pick_medium(returns, r_expert, cfg.medium_fraction)
   reference = {"random": r_random, "expert": r_expert}
-  specs = plan(cfg, medium, expert)
+  extra_stacks, extras = load_extra_experts(cfg, env.observation_size, env.action_size)
+  if extras:  # their policies follow this run's checkpoints in the stack the data are rolled out from
+    import jax
+    stack = jax.tree.map(lambda *x: np.concatenate(x), stack, *extra_stacks)
+  specs = plan(cfg, medium, expert, extra=len(steps))
+  row_steps = steps + [r["checkpoint"] for r in extras]
   t_eval = time.time() - t0 - t_train
   # The files' config: the trained networks' settings, and no path (a re-collection writes the same bytes).
   file_cfg = {**configs.to_dict(cfg), "ppo": done["ppo"]}
@@ -326,10 +390,12 @@ def collect(cfg: D4RLCollectConfig, out, force: bool = False, progress: bool = T
              "seed": cfg.seed, "kind": kind, "recipe": cfg.recipe, "episode_length": cfg.episode_length,
              "config": json.dumps(file_cfg, sort_keys=True), "ppo_checkpoints": steps,
              "medium_checkpoint": steps[medium], "expert_checkpoint": steps[expert],
-             "deterministic": int(cfg.deterministic), "reference_returns": json.dumps(reference, sort_keys=True)}
+             "deterministic": int(cfg.deterministic), "reference_returns": json.dumps(reference, sort_keys=True),
+             **({"heading_deg": cfg.heading_deg} if cfg.heading_deg else {}),
+             **({"extra_experts": json.dumps(extras, sort_keys=True)} if extras else {})}
     hook = None if interrupt is None else (lambda c, w=which: interrupt(w, c))
-    _write(out / name, specs[kind], (STREAM_OFFLINE, STREAM_EXPERT)[which], chunk_fn, stack, steps, cfg, attrs,
-           progress, hook)
+    _write(out / name, specs[kind], (STREAM_OFFLINE, STREAM_EXPERT)[which], chunk_fn, stack, row_steps, cfg, attrs,
+           progress, hook, own=len(steps) if extras else None)
   # The files must pass the loaders' validation before the collection counts as done.
   from doi_jax.dataset import load_pair
   offline, expert_data = load_pair(out)
@@ -346,6 +412,8 @@ def collect(cfg: D4RLCollectConfig, out, force: bool = False, progress: bool = T
       "expert": {"checkpoint": steps[expert], "return": r_expert},
       "rows": {"offline": offline.num_rows, "offline_expert": int(is_exp.sum()),
                "expert": int(expert_data.observations.shape[0])},
+      "extra_experts": [{**r, "from": f, "rows": int((offline.infos["source"] == r["source"]).sum())}
+                        for r, f in zip(extras, cfg.extra_experts)],
       "ppo": {"trained_with": done["ppo"], "hyperparameter_source": ppo_expert.source_of(cfg.env, trained),
               "total_steps": done["total_steps"], "train_seconds": done["train_seconds"],
               "segments": done["segments"], "planned": ppo_expert.planned_steps(trained),
@@ -475,7 +543,7 @@ def benchmark(folder, epochs: int = 2) -> dict:
   steady = [r["training/sps"] for r in records if r["step"] not in firsts] or [r["training/sps"] for r in records]
   trained = ppo_expert.PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in done["ppo"].items()})
   collection_s = done["train_seconds"] + res["seconds"]["total"] - res["seconds"]["train"]
-  env = envs.make(cfg.env, episode_length=cfg.episode_length)
+  env = envs.make(cfg.env, **env_overrides(cfg))
   bare = ppo_expert.bare_ppo_rate(env, trained, cfg.episode_length, epochs=epochs)
   out = {"env": cfg.env, "ours_steady_sps": float(np.median(steady)),
          "ours_train_sps": done["total_steps"] / done["train_seconds"],

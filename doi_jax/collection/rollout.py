@@ -89,8 +89,10 @@ def first_episode_returns(rows: dict) -> tuple[np.ndarray, np.ndarray]:
   return (rows["rewards"] * mask).sum(axis=1, dtype=np.float64), first + 1
 
 
-def dataset_rows(rows: dict, spec: np.ndarray, checkpoint_steps) -> dict[str, np.ndarray]:
-  """Env-major rows of a chunk -> dataset rows in the D4RL layout (window after window)."""
+def dataset_rows(rows: dict, spec: np.ndarray, checkpoint_steps, own: int | None = None) -> dict[str, np.ndarray]:
+  """Env-major rows of a chunk -> dataset rows in the D4RL layout (window after window). `own`: the number of the
+  collection's own policies in the stack; the ones after them are extra experts, and infos/source says whose each
+  row is (0: the collection's own or random, j + 1: extra expert j). None: no infos/source."""
   n, T = rows["rewards"].shape
   done = rows["done"] > 0
   trunc = rows["truncation"] > 0
@@ -106,6 +108,8 @@ def dataset_rows(rows: dict, spec: np.ndarray, checkpoint_steps) -> dict[str, np
               "infos/base_height": flat(rows["base_height"]).astype(np.float32),
               "infos/qpos": flat(rows["qpos"]).astype(np.float32),
               "infos/qvel": flat(rows["qvel"]).astype(np.float32)})
+  if own is not None:
+    out["infos/source"] = np.repeat(np.where(spec[:, 0] >= own, spec[:, 0] - own + 1, 0), T).astype(np.int32)
   return out
 
 

@@ -17,7 +17,9 @@ gym's 14 bodies (84). brax's own Ant stops at the first 27 (it has no contact fo
   shows: the four hip-capsule bodies (front_left_leg, front_right_leg, back_leg, right_back_leg) are part of the
   torso, so their rows stay 0 and contacts on them count in the torso's row; the world's row is 0 as in MuJoCo.
 
-Reward: x velocity of the torso + 1 (alive) - 0.5 |a|² (- the contact cost). Termination: torso z outside
+Reward: x velocity of the torso + 1 (alive) - 0.5 |a|² (- the contact cost). With `heading_deg` h ≠ 0 (not gym's),
+the first term is the torso's velocity along (cos h, sin h) instead: an expert for another direction of travel, whose
+episodes give an offline mixture behaviour the x-running expert does not have (`doi collect --extra-experts`). Termination: torso z outside
 [0.2, 1.0] m (and, as gym, a non-finite state). Reset: gym's qpos0 (torso at 0.75 m, every joint angle 0; brax's
 Ant starts from a crouch of its own, torso at 0.55 m, ankles at ±1 rad) + U(±0.1), qvel N(0, 0.1²). Actions [-1, 1]^8
 (torques, gear 150). Episodes end after 1000 steps (`EpisodeLimit`).
@@ -35,6 +37,8 @@ import numpy as np
 from brax.envs import ant as _brax
 from brax.envs.base import State
 from mujoco import mjx
+
+from doi_jax.errors import UserError
 
 from envs.d4rl import layouts as L
 from envs.d4rl.common import D4RLEnv, EpisodeLimit, check_common, check_range, make_config, quiet_brax, sync_mj_model
@@ -68,10 +72,14 @@ class AntConfig:
   D4RL's ant datasets (see the module docstring)."""
   contact_cost_weight: float = 5e-4
   """gym's 0.5 * 1e-3; used only with contact_forces."""
+  heading_deg: float = 0.0
+  """Direction (degrees from +x towards +y) whose torso velocity the forward reward measures; 0 = gym's +x."""
 
   def __post_init__(self):
     check_common(self)
     check_range(self, "healthy_z_range")
+    if not np.isfinite(self.heading_deg):
+      raise UserError(f"AntConfig.heading_deg: must be a finite angle in degrees (got {self.heading_deg!r})")
 
 
 def _cfrc_rows(mj_model: mujoco.MjModel) -> np.ndarray:
@@ -124,6 +132,12 @@ class Ant(D4RLEnv, _brax.Ant):
 
   def step(self, state: State, action: jax.Array) -> State:
     nstate = super().step(state, action)
+    if self.config.heading_deg != 0.0:  # brax's forward term is the x velocity: swap it for the one along h
+      h = np.radians(self.config.heading_deg)
+      m = nstate.metrics
+      forward = m["x_velocity"] * np.cos(h) + m["y_velocity"] * np.sin(h)
+      nstate = nstate.replace(reward=nstate.reward - m["reward_forward"] + forward,
+                              metrics=dict(m, reward_forward=forward, forward_reward=forward))
     if not self.config.contact_forces:
       return nstate
     cost = self.config.contact_cost_weight * jnp.sum(jnp.square(nstate.obs[27:]))
