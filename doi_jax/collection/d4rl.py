@@ -98,17 +98,15 @@ class D4RLCollectConfig:
   ppo: PPOConfig = PPOConfig()
   """Brax PPO (with ppo_checkpoint, only the network fields are used, and must match)."""
   ppo_checkpoint: str = ""
-  """Re-collect from a finished PPO run instead of training: the training/ folder of an earlier collection (done.json,
-  policies/). '' trains here."""
+  """Re-collect from a finished PPO run instead of training: an earlier collection's training/ folder. '' trains here."""
   seed: int = 0
   """Collection seed (evaluation and rollout keys derive from it)."""
   heading_deg: float = 0.0
-  """ant only: the direction (degrees from +x towards +y) the expert is rewarded for running in; 0 = gym's +x. A
-  collection for another heading gives an expert to add to a +x mixture with --extra-experts."""
+  """ant only: the direction (deg from +x towards +y) the expert is rewarded for running in; 0 = gym's +x."""
   extra_experts: tuple[str, ...] = ()
-  """recipe mixture: training/ folders of other finished collections on the same env and networks (e.g. ant experts
-  for other headings); each one's last checkpoint fills as many D_O episodes as the expert (expert_share), taken from
-  the random part, with infos/is_expert 0 and infos/source j + 1. D_E stays this collection's expert."""
+  # Each extra expert's last checkpoint fills as many D_O windows as the expert, taken from the random part, with
+  # infos/source j + 1 and infos/is_expert 0; D_E stays this collection's expert.
+  """recipe mixture: other finished collections' training/ folders (same env), each filling the expert's share of D_O."""
 
 
 def _d4rl(env: str) -> D4RLCollectConfig:
