@@ -62,9 +62,13 @@ seen["rc_re_mixture"] = collect.main(common + ["--recipe", "mixture", "--out", s
 for recipe in ("random", "medium", "expert"):
   seen["rc_" + recipe] = collect.main(common + ["--recipe", recipe, "--out", str(root / recipe),
                                                 "--ppo-checkpoint", src])
-# 4. A mixture with an extra expert (this run's own again: any finished run on the env serves), acting by the mean.
+# 4. A mixture with an extra expert (a copy of this run stands for another one: any finished run on the env
+#    serves), acting by the mean; given by a relative path.
+import os, shutil
+shutil.copytree(src, root / "other" / "training")
+os.chdir(root)
 seen["rc_extra"] = collect.main(common + ["--recipe", "mixture", "--out", str(root / "extra"), "--ppo-checkpoint",
-                                          src, "--extra-experts", src, "--deterministic"])
+                                          src, "--extra-experts", "other/training", "--deterministic"])
 print("SEEN " + json.dumps(seen))
 """
 
@@ -164,6 +168,13 @@ def test_ppo_segments_resume_under_a_time_limit_and_after_a_kill(tmp_path, monke
     ppo_expert.train(env, ENV, dataclasses.replace(p, learning_rate=1.0), tmp_path / "other", 10, deadline=0.0)
   with pytest.raises(UserError, match="another config"):  # a half-trained folder of other settings is refused
     ppo_expert.train(env, ENV, p, tmp_path / "other", 10)
+  # The env settings that change what is learnt (the ant's heading) are part of the run's record.
+  with pytest.raises(ppo_expert.OutOfTime):
+    ppo_expert.train(env, "ant", p, tmp_path / "h90", 10, deadline=0.0, env_settings={"heading_deg": 90.0})
+  assert json.loads((tmp_path / "h90" / "config.json").read_text())["env_settings"] == {"heading_deg": 90.0}
+  with pytest.raises(UserError, match="another config"):
+    ppo_expert.train(env, "ant", p, tmp_path / "h90", 10, env_settings={"heading_deg": -90.0})
+  assert "env_settings" not in json.loads((root / "config.json").read_text())  # none: the record as before
 
 
 def test_files_validate_with_the_projects_loader(collection):
@@ -226,7 +237,7 @@ def test_extra_experts_fill_their_share_of_the_mixture(collection):
   """--extra-experts: each extra expert's last checkpoint fills as many D_O windows as the expert, taken from the
   random part, marked infos/source 1.. and is_expert 0; D_E is the collection's own expert, as without extras."""
   root, _ = collection
-  src = str(root / "mixture" / "training")
+  src = str((root / "other" / "training").resolve())
   offline, expert = load_pair(root / "extra")
   last = offline.attrs["expert_checkpoint"]
   k, n = round(SMOKE.offline_episodes * SMOKE.expert_share), SMOKE.offline_episodes
@@ -238,6 +249,8 @@ def test_extra_experts_fill_their_share_of_the_mixture(collection):
   res = _results(root / "extra")
   assert res["extra_experts"] == [{"source": 1, "checkpoint": last, "heading_deg": 0.0, "from": src, "rows": k * T}]
   assert res["rows"]["offline_expert"] == k * T
+  assert json.loads((root / "extra" / "collect.json").read_text())["extra_experts"] == [src]  # resolved
+  assert json.loads(offline.attrs["config"])["extra_experts"] == 1  # the files hold no path
   # The extra windows act by the extra expert's policy (deterministic here: its tanh(mean)), the random ones do not.
   import jax
   policy = jax.tree.map(lambda x: x[0], ppo_expert.load_policies(src, SMOKE.ppo, 17, 6, [last]))
@@ -328,10 +341,21 @@ def test_finished_collection_is_reused_and_config_changes_refused(collection, tm
   other = tmp_path / "h90"
   shutil.copytree(src, other / "training")
   (other / "collect.json").write_text(json.dumps({"heading_deg": 90.0}))
-  with pytest.raises(UserError, match="rewarded for heading 90 deg.*--heading-deg is 0.*--extra-experts"):
+  with pytest.raises(UserError, match="rewarded for heading 90.0 deg.*--heading-deg is 0.0.*--extra-experts"):
     collect.collect_dataset(tmp_path / "c", "d4rl_smoke", env=ENV, ppo_checkpoint=str(other / "training"),
                             progress=False)
   assert d4rl.trained_heading(other / "training") == 90.0 and d4rl.trained_heading(src) == 0.0
+  done = json.loads((other / "training" / "done.json").read_text())
+  (other / "training" / "done.json").write_text(json.dumps({**done, "env_settings": {"heading_deg": -90.0}}))
+  assert d4rl.trained_heading(other / "training") == -90.0  # the run's own record first
+  assert d4rl.same_heading(450.0, 90.0) and d4rl.same_heading(-90.0, 270.0) and not d4rl.same_heading(90.0, 90.01)
+  # --extra-experts: not the collection's own expert, not twice, not a collection folder for its training/.
+  for extras, message in (([src], "the collection's own expert"), ([str(other / "training")] * 2, "the same run as"),
+                          ([str(root / "mixture")], "a collection folder; give its PPO run")):
+    with pytest.raises(UserError, match=message):
+      collect.collect_dataset(tmp_path / "d", "d4rl_smoke", env=ENV, ppo_checkpoint=src, extra_experts=extras,
+                              progress=False)
+  assert not (tmp_path / "d").exists()
   # A collection made before a config field existed resumes: the field counts as its default there.
   old = tmp_path / "old"
   old.mkdir()

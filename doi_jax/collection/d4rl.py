@@ -225,19 +225,35 @@ def check_ppo_checkpoint(cfg: D4RLCollectConfig) -> Path | None:
     return None
   opt = f"--ppo-checkpoint {cfg.ppo_checkpoint!r}"
   src = check_training_folder(cfg, cfg.ppo_checkpoint, opt)
-  if trained_heading(src) != cfg.heading_deg:
-    raise UserError(f"{opt}: its expert was rewarded for heading {trained_heading(src):g} deg, this collection's "
-                    f"--heading-deg is {cfg.heading_deg:g} (pass the same --heading-deg, or add it with "
+  if not same_heading(trained_heading(src), cfg.heading_deg):
+    raise UserError(f"{opt}: its expert was rewarded for heading {trained_heading(src)!r} deg, this collection's "
+                    f"--heading-deg is {cfg.heading_deg!r} (pass the same --heading-deg, or add it with "
                     "--extra-experts)")
   return src
 
 
+def heading_settings(cfg: D4RLCollectConfig) -> dict:
+  """The env settings that change what the expert learns, recorded with its PPO run ({} for gym's +x)."""
+  return {"heading_deg": float(cfg.heading_deg)} if cfg.heading_deg else {}
+
+
+def same_heading(a: float, b: float) -> bool:
+  return abs((a - b + 180.0) % 360.0 - 180.0) < 1e-6
+
+
 def trained_heading(training: Path) -> float:
-  """The heading (deg) the PPO run in `training` was rewarded for: its collection's collect.json (0 without one)."""
-  try:
-    return float(json.loads((Path(training).parent / "collect.json").read_text()).get("heading_deg", 0.0))
-  except (OSError, json.JSONDecodeError, TypeError, ValueError, AttributeError):
-    return 0.0
+  """The heading (deg) the PPO run in `training` was rewarded for: its done.json's env_settings, else (a run made
+  before they were recorded) its collection's collect.json; 0 (gym's +x) when neither names one."""
+  training = Path(training)
+  for path, get in ((training / "done.json", lambda d: d.get("env_settings", {})),
+                    (training.parent / "collect.json", lambda d: d)):
+    try:
+      record = get(json.loads(path.read_text()))
+      if "heading_deg" in record:
+        return float(record["heading_deg"])
+    except (OSError, json.JSONDecodeError, TypeError, ValueError, AttributeError):
+      continue
+  return 0.0
 
 
 def check_training_folder(cfg: D4RLCollectConfig, folder: str, opt: str) -> Path:
@@ -246,6 +262,8 @@ def check_training_folder(cfg: D4RLCollectConfig, folder: str, opt: str) -> Path
   src = Path(folder).expanduser()
   if not src.is_dir():
     raise UserError(f"{opt}: not a folder (give the training/ folder of an earlier D4RL collection)")
+  if not (src / "done.json").is_file() and (src / "training" / "done.json").is_file():
+    raise UserError(f"{opt}: a collection folder; give its PPO run, {src / 'training'}")
   if not (src / "done.json").is_file():
     raise UserError(f"{opt}: {src / 'done.json'} missing — not a finished PPO run (the training/ folder of a "
                     "`doi collect --recipe ...` output)")
@@ -264,6 +282,24 @@ def check_training_folder(cfg: D4RLCollectConfig, folder: str, opt: str) -> Path
   if not ppo_expert.policy_steps(src):
     raise UserError(f"{opt}: {src / 'policies'} holds no policy checkpoints")
   return src
+
+
+def check_extra_experts(cfg: D4RLCollectConfig, out, src: Path | None) -> D4RLCollectConfig:
+  """The config with --extra-experts resolved to absolute paths, each a finished run on the env with the config's
+  networks, none twice and none this collection's own expert."""
+  if not cfg.extra_experts:
+    return cfg
+  own = {(Path(out) / "training").resolve(), *([src.resolve()] if src is not None else [])}
+  seen: dict[Path, str] = {}
+  for folder in cfg.extra_experts:
+    opt = f"--extra-experts {folder!r}"
+    path = check_training_folder(cfg, folder, opt).resolve()
+    if path in own:
+      raise UserError(f"{opt}: this is the collection's own expert (its D_E); an extra expert must be another run")
+    if path in seen:
+      raise UserError(f"{opt}: the same run as {seen[path]!r}; give each extra expert once")
+    seen[path] = folder
+  return dataclasses.replace(cfg, extra_experts=tuple(str(p) for p in seen))
 
 
 def load_extra_experts(cfg: D4RLCollectConfig, obs_size: int, action_size: int) -> tuple[list, list[dict]]:
@@ -301,7 +337,7 @@ def _evaluation(training: Path, chunk_fn, stack, steps: list[int], cfg: D4RLColl
   from doi_jax.fileio import write_json
   key = {"seed": cfg.seed, "eval_episodes": cfg.eval_episodes, "reference_episodes": cfg.reference_episodes,
          "deterministic": cfg.deterministic, "episode_length": cfg.episode_length, "collect_envs": cfg.collect_envs,
-         "checkpoints": steps}
+         "checkpoints": steps, **heading_settings(cfg)}
   path = training / "evaluation.json"
   if path.exists():
     try:
@@ -340,8 +376,7 @@ def collect(cfg: D4RLCollectConfig, out, force: bool = False, progress: bool = T
   `interrupt(file, chunk)` simulates a kill while a file is written (tests)."""
   validate_config(cfg)
   src = check_ppo_checkpoint(cfg)
-  for folder in cfg.extra_experts:
-    check_training_folder(cfg, folder, f"--extra-experts {folder!r}")
+  cfg = check_extra_experts(cfg, out, src)
   t0 = time.time()
   import envs
   from doi_jax.fileio import write_json
@@ -358,7 +393,8 @@ def collect(cfg: D4RLCollectConfig, out, force: bool = False, progress: bool = T
     shutil.rmtree(training, ignore_errors=True)
     os.replace(tmp, training)
   deadline = t0 + max_seconds if max_seconds > 0 else None
-  done = ppo_expert.train(env, cfg.env, cfg.ppo, training, cfg.episode_length, deadline=deadline, log=log)
+  done = ppo_expert.train(env, cfg.env, cfg.ppo, training, cfg.episode_length, deadline=deadline, log=log,
+                          env_settings=heading_settings(cfg))
   t_train = time.time() - t0
   steps = list(done["checkpoints"])
   trained = ppo_expert.PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in done["ppo"].items()})
@@ -381,6 +417,7 @@ def collect(cfg: D4RLCollectConfig, out, force: bool = False, progress: bool = T
   # The files' config: the trained networks' settings, and no path (a re-collection writes the same bytes).
   file_cfg = {**configs.to_dict(cfg), "ppo": done["ppo"]}
   file_cfg.pop("ppo_checkpoint")
+  file_cfg["extra_experts"] = len(cfg.extra_experts)  # no paths: the attr extra_experts says what they are
   for which, (name, kind) in enumerate(zip(DATA_FILES, ("offline", "expert"))):
     if (out / name).exists():
       continue
@@ -507,9 +544,10 @@ def main(argv: list[str]) -> int:
     print(f"{PROG}: {e}", file=sys.stderr)
     return EXIT_OUT_OF_TIME
   ref = res["reference_returns"]
+  extras = "".join(f", {e['rows']} from extra expert {e['source']}" for e in res.get("extra_experts", []))
   extra = "".join(f" {a}" for a in env_train_args(cmd.cfg.env))
   print(f"{PROG}: {cmd.cfg.env} {cmd.cfg.recipe}: wrote {cmd.out}/offline.hdf5 ({res['rows']['offline']} rows, "
-        f"{res['rows']['offline_expert']} expert) and {cmd.out}/expert.hdf5 ({res['rows']['expert']} rows) in "
+        f"{res['rows']['offline_expert']} expert{extras}) and {cmd.out}/expert.hdf5 ({res['rows']['expert']} rows) in "
         f"{res['seconds']['total']:.0f} s (training {res['seconds']['train']:.0f} s); returns: random "
         f"{ref['random']:.1f}, medium {res['medium']['return']:.1f}, expert {ref['expert']:.1f}\n"
         f"next: doi train --data {cmd.out} --config d4rl{extra} --out RUN --epsilon 0 0.5 1 2 4   "

@@ -267,22 +267,24 @@ def _ppo_kwargs(p: PPOConfig, episode_length: int, num_timesteps: int, num_evals
       num_evals=num_evals, run_evals=False, network_factory=network_factory(p))
 
 
-def _record(p: PPOConfig, env_name: str, episode_length: int) -> dict:
+def _record(p: PPOConfig, env_name: str, episode_length: int, env_settings: dict | None = None) -> dict:
   from doi_jax import configs
-  return {"env": env_name, "episode_length": episode_length, "ppo": configs.to_dict(p)}
+  return {"env": env_name, "episode_length": episode_length, "ppo": configs.to_dict(p),
+          **({"env_settings": dict(env_settings)} if env_settings else {})}
 
 
 def train(env, env_name: str, p: PPOConfig, root: Path, episode_length: int, *, deadline: float | None = None,
-          log: Callable[[str], None] | None = None) -> dict:
+          log: Callable[[str], None] | None = None, env_settings: dict | None = None) -> dict:
   """Trains (or finishes training) in `root`; returns training/done.json's record. Raises OutOfTime at a segment
-  boundary when `deadline` (time.time() value) would pass during the next segment."""
+  boundary when `deadline` (time.time() value) would pass during the next segment. `env_settings`: the env's
+  config overrides that change what is learnt (the ant's heading), kept in config.json and done.json."""
   from doi_jax import brax_compat
   from doi_jax.fileio import JsonlWriter, write_json
   from doi_jax.runs import truncate_log
   root = Path(root)
   if (root / "done.json").exists():
     return json.loads((root / "done.json").read_text())
-  record = _record(p, env_name, episode_length)
+  record = _record(p, env_name, episode_length, env_settings)
   if (root / "config.json").exists():
     before = json.loads((root / "config.json").read_text())
     if before != record:

@@ -215,7 +215,7 @@ def env_settings(offline, data_dir: Path | None, env_name: str | None = None) ->
   """
   rec: dict[str, Any] = {}
   c = _collect_record(data_dir)
-  rec.update({k: c[k] for k in ("command", "episode_length") if k in c})
+  rec.update({k: c[k] for k in ("command", "episode_length", "heading_deg") if k in c})
   if offline is not None:
     for k in ("command", "episode_length", "heading_deg"):
       v = offline.attrs.get(k)
@@ -229,7 +229,7 @@ def env_settings(offline, data_dir: Path | None, env_name: str | None = None) ->
   out: dict[str, Any] = {"randomize": True}
   if "episode_length" in rec:
     out["episode_length"] = int(rec["episode_length"])
-  if "heading_deg" in rec:  # an ant collected for another direction of travel: its reward
+  if rec.get("heading_deg"):  # an ant collected for another direction of travel: its reward
     out["heading_deg"] = float(rec["heading_deg"])
   cmd = rec.get("command")
   out["fixed_command"] = DEFAULT_COMMAND if cmd is None else tuple(float(x) for x in cmd)

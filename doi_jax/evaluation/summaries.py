@@ -36,7 +36,7 @@ def offline_metrics(ratios: dict[str, np.ndarray], offline=None, expert_data=Non
   }
   if offline is not None and offline.num_rows == eta.shape[2]:
     shares = []
-    for key in ("skill", "checkpoint", "is_expert"):
+    for key in ("skill", "checkpoint", "is_expert", "source"):
       if key in offline.infos and offline.infos[key].ndim == 1:
         lab = np.asarray(offline.infos[key]).astype(np.int64)
         labels = np.unique(lab)
