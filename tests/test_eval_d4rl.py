@@ -284,3 +284,22 @@ def test_render_clips_of_a_d4rl_env():
   qpos = np.tile(build_mj_model().qpos0, (3, 1))
   (clip,) = video.render_clips(qpos[None], 32, 48, env_name="walker2d")
   assert clip.shape == (3, 32, 48, 3) and clip.dtype == np.uint8 and clip.std() > 0
+
+
+def test_ratio_shares_per_data_source():
+  """A mixture with extra experts (`doi collect --extra-experts`) labels rows by infos/source: eval.json gives each
+  skill's η mass per source, so one sees which expert each skill imitates."""
+  import types
+  from doi_jax.evaluation.summaries import offline_metrics
+  source = np.repeat([0, 0, 1, 2], 5)                      # 20 rows: 10 of source 0, 5 of each extra expert
+  eta = np.ones((1, 2, 20))
+  eta[0, 0] = np.where(source == 1, 4.0, 0.0)              # skill 0 on extra expert 1's rows only
+  eta[0, 1] = np.where(source == 0, 2.0, 0.0)              # skill 1 on source 0's rows only
+  ratios = {"eta": eta, "epsilon": np.array([4.0]), "eta_expert": np.where(source == 0, 2.0, 0.0)}
+  offline = types.SimpleNamespace(num_rows=20, infos={"source": source, "is_expert": source == 0})
+  out = offline_metrics(ratios, offline)
+  by = {b["by"]: b for b in out["behaviour_share"]}
+  s = by["infos/source"]
+  assert s["labels"] == [0, 1, 2] and s["row_share"] == [0.5, 0.25, 0.25]
+  np.testing.assert_allclose(s["share"][0], [[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+  np.testing.assert_allclose(s["expert_share"], [1.0, 0.0, 0.0])
