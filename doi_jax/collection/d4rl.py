@@ -178,7 +178,7 @@ def validate_config(cfg: D4RLCollectConfig) -> None:
 
 def env_overrides(cfg: D4RLCollectConfig) -> dict:
   """The `envs.make` overrides of the collection's env."""
-  return {"episode_length": cfg.episode_length, **({"heading_deg": cfg.heading_deg} if cfg.heading_deg else {})}
+  return {"episode_length": cfg.episode_length, **heading_settings(cfg)}
 
 
 def expert_windows(cfg: D4RLCollectConfig) -> int:
@@ -303,12 +303,13 @@ def check_extra_experts(cfg: D4RLCollectConfig, out, src: Path | None) -> D4RLCo
 
 
 def load_extra_experts(cfg: D4RLCollectConfig, obs_size: int, action_size: int) -> tuple[list, list[dict]]:
-  """--extra-experts: each folder's last policy checkpoint (stacked, leaves [1, ...]) and its record."""
+  """--extra-experts (checked by check_extra_experts): each run's last policy checkpoint (stacked, leaves [1, ...])
+  and its record."""
   stacks, records = [], []
   for j, folder in enumerate(cfg.extra_experts):
-    src = check_training_folder(cfg, folder, f"--extra-experts {folder!r}")
+    src = Path(folder)
     done = json.loads((src / "done.json").read_text())
-    trained = ppo_expert.PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in done["ppo"].items()})
+    trained = configs.from_dict(PPOConfig, done["ppo"])
     last = int(done["checkpoints"][-1])
     stacks.append(ppo_expert.load_policies(src, trained, obs_size, action_size, [last]))
     records.append({"source": j + 1, "checkpoint": last, "heading_deg": trained_heading(src)})
@@ -397,7 +398,7 @@ def collect(cfg: D4RLCollectConfig, out, force: bool = False, progress: bool = T
                           env_settings=heading_settings(cfg))
   t_train = time.time() - t0
   steps = list(done["checkpoints"])
-  trained = ppo_expert.PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in done["ppo"].items()})
+  trained = configs.from_dict(PPOConfig, done["ppo"])
   stack = ppo_expert.load_policies(training, trained, env.observation_size, env.action_size, steps)
   chunk_fn = _chunk_fn(env, cfg)
   log(f"evaluating {len(steps)} PPO checkpoints and the reference policies")
@@ -426,7 +427,7 @@ def collect(cfg: D4RLCollectConfig, out, force: bool = False, progress: bool = T
              "config": json.dumps(file_cfg, sort_keys=True), "ppo_checkpoints": steps,
              "medium_checkpoint": steps[medium], "expert_checkpoint": steps[expert],
              "deterministic": int(cfg.deterministic), "reference_returns": json.dumps(reference, sort_keys=True),
-             **({"heading_deg": cfg.heading_deg} if cfg.heading_deg else {}),
+             **heading_settings(cfg),
              **({"extra_experts": json.dumps(extras, sort_keys=True)} if extras else {})}
     hook = None if interrupt is None else (lambda c, w=which: interrupt(w, c))
     _write(out / name, specs[kind], (STREAM_OFFLINE, STREAM_EXPERT)[which], chunk_fn, stack, row_steps, cfg, attrs,
@@ -577,7 +578,7 @@ def benchmark(folder, epochs: int = 2) -> dict:
   records = [json.loads(line) for line in (folder / "training" / "metrics.jsonl").read_text().splitlines()]
   firsts = {min(r["step"] for r in records if r["segment"] == k) for k in {r["segment"] for r in records}}
   steady = [r["training/sps"] for r in records if r["step"] not in firsts] or [r["training/sps"] for r in records]
-  trained = ppo_expert.PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in done["ppo"].items()})
+  trained = configs.from_dict(PPOConfig, done["ppo"])
   collection_s = done["train_seconds"] + res["seconds"]["total"] - res["seconds"]["train"]
   env = envs.make(cfg.env, **env_overrides(cfg))
   bare = ppo_expert.bare_ppo_rate(env, trained, cfg.episode_length, epochs=epochs)

@@ -19,10 +19,10 @@ gym's 14 bodies (84). brax's own Ant stops at the first 27 (it has no contact fo
 
 Reward: x velocity of the torso + 1 (alive) - 0.5 |a|² (- the contact cost). With `heading_deg` h ≠ 0 (not gym's),
 the first term is the torso's velocity along (cos h, sin h) instead: an expert for another direction of travel, whose
-episodes give an offline mixture behaviour the x-running expert does not have (`doi collect --extra-experts`). Termination: torso z outside
-[0.2, 1.0] m (and, as gym, a non-finite state). Reset: gym's qpos0 (torso at 0.75 m, every joint angle 0; brax's
-Ant starts from a crouch of its own, torso at 0.55 m, ankles at ±1 rad) + U(±0.1), qvel N(0, 0.1²). Actions [-1, 1]^8
-(torques, gear 150). Episodes end after 1000 steps (`EpisodeLimit`).
+episodes give an offline mixture behaviour the x-running expert does not have (`doi collect --extra-experts`).
+Termination: torso z outside [0.2, 1.0] m (and, as gym, a non-finite state). Reset: gym's qpos0 (torso at 0.75 m,
+every joint angle 0; brax's Ant starts from a crouch of its own, torso at 0.55 m, ankles at ±1 rad) + U(±0.1), qvel
+N(0, 0.1²). Actions [-1, 1]^8 (torques, gear 150). Episodes end after 1000 steps (`EpisodeLimit`).
 """
 
 from __future__ import annotations
