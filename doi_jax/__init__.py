@@ -15,6 +15,8 @@ The Python API (what the `doi` commands do, for a notebook; nothing is imported 
   `policy_apply`, `expert_apply`, the restored checkpoint).
 - `make_inference_fn(policy_params, obs_mean, obs_std, act_dim=, hidden=, num_skills=)`:
   `doi_jax.doi.inference.make_inference_fn`, the pure `(obs, eps_index, skill, key=None) -> action`.
+- export: `doi_jax.export.main(["--run", RUN, ...])` (`doi export`) writes a run's policies to one NumPy file;
+  `doi_jax.deploy.load(FILE)[name](obs)` runs them with NumPy alone (no JAX), e.g. on a robot.
 - evaluation: `doi_jax.evaluate.main(["--run", RUN, ...])` (`doi eval`); the name `doi_jax.evaluate` is that
   module, so it is not re-exported as a function.
 

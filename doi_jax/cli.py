@@ -1,4 +1,4 @@
-"""The `doi` command line: `doi collect`, `doi train`, `doi eval`, `doi convert`.
+"""The `doi` command line: `doi collect`, `doi train`, `doi eval`, `doi convert`, `doi export`.
 
 Each sub-command lives in its own module with a `main(argv) -> int`; this file only
 dispatches, so `doi --help` is instant and does not import JAX.
@@ -17,9 +17,10 @@ COMMANDS = {
     "train": ("doi_jax.train", "train DOI skills offline from a dataset folder (ε sweep in one program)"),
     "eval": ("doi_jax.evaluate", "evaluate a trained run in simulation; write eval.json, figures, videos, report.md"),
     "convert": ("doi_jax.external_data", "convert a D4RL HDF5 file or Minari dataset folder into a data folder"),
+    "export": ("doi_jax.export", "write a run's policies to one NumPy file for a robot (read by doi_jax.deploy)"),
 }
 
-USAGE = """usage: doi {collect,train,eval,convert} [options]
+USAGE = """usage: doi {collect,train,eval,convert,export} [options]
 
 Diverse Offline Imitation in JAX.
 

@@ -101,6 +101,13 @@ class D4RLEnv:
     """The CPU model that the MJX system was built from, with the same solver options (for mujoco.mj_step)."""
     return self.sys.mj_model
 
+  def control_mapping(self) -> dict[str, Any]:
+    """What a controller outside this simulator must do with an action (`doi export` writes it with the policy)."""
+    return {"dt": round(float(self.dt), 6),
+            "mapping": (f"actuator control = action (the actuators' order); each actuator's force = gear · control, "
+                        f"held for {self._n_frames} physics steps of {float(self.sys.opt.timestep):.6g} s"),
+            "physics_dt": round(float(self.sys.opt.timestep), 6)}
+
   def reset(self, rng: jax.Array) -> State:
     return self._finish(super().reset(rng))
 

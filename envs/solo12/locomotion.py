@@ -228,6 +228,23 @@ class Solo12Locomotion(Env):
   def backend(self) -> str:
     return "mjx"
 
+  def control_mapping(self) -> dict[str, Any]:
+    """What a controller outside this simulator must do with an action (`doi export` writes it with the policy)."""
+    lag_s = self.config.lag_steps * C.PHYSICS_DT
+    return {
+        "dt": C.CTRL_DT,
+        "mapping": (f"joint position target = default_pose + {C.ACTION_SCALE} · action (joint_order; the actuators "
+                    f"clip it to their ctrlrange), sent "
+                    f"{lag_s * 1000:g} ms later (the actuator lag the policies were trained with) to each joint's "
+                    f"PD: torque = kp (target − q) − kd q̇, clipped to ±{C.TORQUE_LIMIT} N m, at "
+                    f"{1 / C.PHYSICS_DT:g} Hz"),
+        "joint_order": list(C.JOINTS),
+        "default_pose": [round(float(v), 6) for v in C.DEFAULT_POSE],
+        "action_scale": C.ACTION_SCALE,
+        "lag_s": lag_s,
+        "physics_dt": C.PHYSICS_DT,
+    }
+
   def reset(self, rng: jax.Array) -> State:
     cfg = self.config
     rng, k_cmd, k_q, k_fric, k_mass, k_obs = jax.random.split(rng, 6)

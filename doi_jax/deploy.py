@@ -1,0 +1,218 @@
+"""Run exported DOI policies with NumPy alone: the reader of the files `doi export` writes.
+
+This module imports nothing but NumPy and the standard library, so it runs on a robot's computer without JAX, flax
+or MuJoCo; it can also be copied there on its own (`doi_jax/deploy.py` has no other dependency on the project).
+
+    from doi_jax import deploy
+    policies = deploy.load("runs/mine/export/policies.npz")
+    print(policies.names)                  # ('expert', 'eps=0/skill=0', ..., 'eps=1/skill=4')
+    act = policies["eps=1/skill=2"]
+    a = act(obs)                           # obs [..., D] float -> action [..., A] in (-1, 1), deterministic
+    a = act(obs, noise=rng.standard_normal(act.act_dim))   # a sample of the stochastic policy
+    policies.meta["control"]               # what to do with the action on this env (see below)
+
+    python -m doi_jax.deploy FILE          # what a file holds: policies, observation layout, control
+
+The file (`.npz`, written by `doi export`; read with `allow_pickle=False`):
+  meta            a 0-d string: JSON with `format` ("doi-jax-policies"), `format_version`, `obs_dim`, `act_dim`,
+                  `policies` (one entry per policy: name, kind "expert" | "skill", epsilon, fixed_sigma, skill,
+                  num_layers), `output` (how the last layer becomes an action), `observation` (names of the
+                  entries, in order), `control` (the env's action → actuator mapping, control period, actuators),
+                  `env`, `env_settings`, and where it came from (`source`).
+  obs_mean, obs_std   f32[D]: the policy sees (obs - obs_mean) / obs_std.
+  p{k}_w{i}, p{k}_b{i}  f32 kernel [in, out] and bias [out] of layer i of policy k (the order of `policies`).
+                  Hidden layers apply ReLU; the last layer has 2·A outputs: the pre-tanh mean (first A) and the log
+                  standard deviation (last A). The skill's one-hot input of the trained network is folded into the
+                  first layer's bias, so every policy is a plain MLP of the normalised observation.
+  action = tanh(clip(mean, -mean_clamp, mean_clamp) + exp(clip(log_std, lo, hi)) · noise), noise = 0 for the
+  deterministic policy (what `doi eval` runs).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any, Iterator, Mapping
+
+import numpy as np
+
+FORMAT = "doi-jax-policies"
+FORMAT_VERSION = 1
+
+
+class PolicyFileError(ValueError):
+  """A policy file that cannot be used; the message names the file and what is wrong."""
+
+
+class Policy:
+  """One exported policy: `policy(obs [..., D], noise=None) -> action [..., A]` in (-1, 1), NumPy float32."""
+
+  def __init__(self, name: str, layers: list[tuple[np.ndarray, np.ndarray]], obs_mean: np.ndarray,
+               obs_std: np.ndarray, act_dim: int, mean_clamp: float, log_std_range: tuple[float, float],
+               info: Mapping[str, Any] | None = None):
+    self.name = name
+    self.layers = layers
+    self.obs_mean, self.obs_std = obs_mean, obs_std
+    self.obs_dim, self.act_dim = int(obs_mean.shape[0]), int(act_dim)
+    self.mean_clamp, self.log_std_range = float(mean_clamp), (float(log_std_range[0]), float(log_std_range[1]))
+    self.info = dict(info or {})
+
+  def __repr__(self) -> str:
+    sizes = [self.obs_dim] + [int(w.shape[1]) for w, _ in self.layers]
+    return f"Policy({self.name!r}, layers {'-'.join(map(str, sizes))}, actions {self.act_dim})"
+
+  def distribution(self, obs) -> tuple[np.ndarray, np.ndarray]:
+    """(mean, log_std) of the pre-tanh Gaussian, each [..., A], clipped as the trained network clips them."""
+    x = np.asarray(obs, np.float32)
+    if x.shape[-1:] != (self.obs_dim,):
+      raise ValueError(f"policy {self.name!r}: observation has shape {x.shape}; expected [..., {self.obs_dim}]")
+    x = (x - self.obs_mean) / self.obs_std
+    for i, (w, b) in enumerate(self.layers):
+      x = x @ w + b
+      if i + 1 < len(self.layers):
+        x = np.maximum(x, 0.0)
+    mean, log_std = x[..., :self.act_dim], x[..., self.act_dim:]
+    return (np.clip(mean, -self.mean_clamp, self.mean_clamp),
+            np.clip(log_std, self.log_std_range[0], self.log_std_range[1]))
+
+  def __call__(self, obs, noise=None) -> np.ndarray:
+    mean, log_std = self.distribution(obs)
+    if noise is None:
+      return np.tanh(mean)
+    return np.tanh(mean + np.exp(log_std) * np.asarray(noise, np.float32))
+
+
+class PolicySet(Mapping[str, Policy]):
+  """The policies of one file by name (a read-only mapping), and the file's metadata `meta`."""
+
+  def __init__(self, path: Path, meta: dict, policies: dict[str, Policy]):
+    self.path, self.meta, self._policies = path, meta, policies
+
+  def __getitem__(self, name: str) -> Policy:
+    try:
+      return self._policies[name]
+    except KeyError:
+      raise KeyError(f"{self.path}: no policy {name!r}; it has {', '.join(self._policies)}") from None
+
+  def __iter__(self) -> Iterator[str]:
+    return iter(self._policies)
+
+  def __len__(self) -> int:
+    return len(self._policies)
+
+  @property
+  def names(self) -> tuple[str, ...]:
+    return tuple(self._policies)
+
+  def __repr__(self) -> str:
+    return f"PolicySet({str(self.path)!r}, {len(self)} policies, env {self.meta.get('env')!r})"
+
+
+def load(path: str | os.PathLike) -> PolicySet:
+  """Reads a `doi export` file; PolicyFileError naming the file and the field for anything unusable."""
+  path = Path(path)
+  if not path.is_file():
+    raise PolicyFileError(f"{path}: no such file (expected a policy file written by `doi export`)")
+  try:
+    with np.load(path, allow_pickle=False) as f:
+      arrays = {k: np.asarray(f[k]) for k in f.files}
+  except Exception as e:  # not a zip / truncated / pickled objects
+    raise PolicyFileError(f"{path}: cannot be read as a policy file ({type(e).__name__}: {e})") from None
+
+  def bad(what: str) -> PolicyFileError:
+    return PolicyFileError(f"{path}: {what}")
+
+  if "meta" not in arrays:
+    raise bad("no `meta` entry: not a policy file written by `doi export`")
+  try:
+    meta = json.loads(str(arrays["meta"]))
+  except ValueError as e:
+    raise bad(f"`meta` is not JSON ({e})") from None
+  if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+    raise bad(f"`meta.format` is {meta.get('format') if isinstance(meta, dict) else meta!r}, not {FORMAT!r}")
+  if meta.get("format_version") != FORMAT_VERSION:
+    raise bad(f"`meta.format_version` is {meta.get('format_version')!r}; this reader knows {FORMAT_VERSION} "
+              f"(export the run again with this version of doi-jax)")
+  try:
+    obs_dim, act_dim = int(meta["obs_dim"]), int(meta["act_dim"])
+    out = meta["output"]
+    mean_clamp, log_std_range = float(out["mean_clamp"]), tuple(float(v) for v in out["log_std_range"])
+    entries = list(meta["policies"])
+  except (KeyError, TypeError, ValueError) as e:
+    raise bad(f"`meta` lacks or has a bad field ({type(e).__name__}: {e})") from None
+  for k in ("obs_mean", "obs_std"):
+    if k not in arrays:
+      raise bad(f"missing array {k!r}")
+    if arrays[k].shape != (obs_dim,) or not np.all(np.isfinite(arrays[k])):
+      raise bad(f"array {k!r} has shape {arrays[k].shape} or non-finite values; expected finite [{obs_dim}]")
+  if np.any(arrays["obs_std"] <= 0):
+    raise bad("array 'obs_std' has entries <= 0")
+  obs_mean, obs_std = arrays["obs_mean"].astype(np.float32), arrays["obs_std"].astype(np.float32)
+
+  policies: dict[str, Policy] = {}
+  for k, entry in enumerate(entries):
+    name = entry.get("name") if isinstance(entry, dict) else None
+    if not isinstance(name, str) or not name or name in policies:
+      raise bad(f"`meta.policies[{k}].name` is {name!r}: missing or repeated")
+    layers = []
+    width = obs_dim
+    for i in range(int(entry.get("num_layers", 0))):
+      wk, bk = f"p{k}_w{i}", f"p{k}_b{i}"
+      if wk not in arrays or bk not in arrays:
+        raise bad(f"policy {name!r}: missing array {wk if wk not in arrays else bk!r}")
+      w, b = arrays[wk].astype(np.float32), arrays[bk].astype(np.float32)
+      if w.ndim != 2 or w.shape[0] != width or b.shape != (w.shape[1],):
+        raise bad(f"policy {name!r}: layer {i} has kernel {w.shape} and bias {b.shape}; expected [{width}, n], [n]")
+      if not (np.all(np.isfinite(w)) and np.all(np.isfinite(b))):
+        raise bad(f"policy {name!r}: layer {i} has non-finite weights")
+      layers.append((w, b))
+      width = w.shape[1]
+    if not layers or width != 2 * act_dim:
+      raise bad(f"policy {name!r}: {len(layers)} layers ending in {width} outputs; expected ≥ 1 layer ending in "
+                f"2 × act_dim = {2 * act_dim}")
+    policies[name] = Policy(name, layers, obs_mean, obs_std, act_dim, mean_clamp, log_std_range,
+                            {k2: v for k2, v in entry.items() if k2 not in ("name", "num_layers")})
+  if not policies:
+    raise bad("`meta.policies` is empty")
+  return PolicySet(path, meta, policies)
+
+
+def describe(policies: PolicySet) -> str:
+  """A few lines for people: the policies, the observation layout and the control mapping of a file."""
+  m = policies.meta
+  src = m.get("source") or {}
+  lines = [f"{policies.path}: {len(policies)} policies of env {m.get('env')!r}, observation {m['obs_dim']} → "
+           f"action {m['act_dim']} (from run {src.get('run')!r}, training step {src.get('outer_step')})",
+           "policies: " + ", ".join(policies.names)]
+  obs = m.get("observation") or {}
+  if obs.get("names"):
+    lines.append("observation: " + ", ".join(obs["names"]))
+  ctrl = m.get("control")
+  if ctrl:
+    lines.append(f"control: every {ctrl.get('dt')} s; {ctrl.get('mapping')}")
+    for a in ctrl.get("actuators") or []:
+      lines.append("  " + ", ".join(f"{k} {v}" for k, v in a.items()))
+  else:
+    lines.append("control: not known for this env (map the action to your actuators as the env you trained on did)")
+  if m.get("env_settings"):
+    lines.append(f"env settings of the data: {json.dumps(m['env_settings'])}")
+  return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+  argv = sys.argv[1:] if argv is None else argv
+  if len(argv) != 1 or argv[0] in ("-h", "--help"):
+    print("usage: python -m doi_jax.deploy FILE   (a policy file written by `doi export`)", file=sys.stderr)
+    return 0 if argv[:1] in (["-h"], ["--help"]) else 2
+  try:
+    print(describe(load(argv[0])))
+  except PolicyFileError as e:
+    print(f"error: {e}", file=sys.stderr)
+    return 2
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())

@@ -1,0 +1,294 @@
+"""`doi export`: a trained run's policies as one NumPy file for a robot or another simulator.
+
+    doi export --run RUN [--out FILE] [--policies NAME ...] [--data DIR] [--force]
+
+writes FILE (default RUN/export/policies.npz): the SMODICE expert π_E ("expert") and every skill of every sweep
+entry ("eps=1/skill=2", or "sigma=0.5/skill=2" for a fixed-σ sweep), or only the policies named by --policies,
+with the observation statistics, the names of the observation entries, and for the envs of this project what the
+action means on the robot (the control period, the action → actuator mapping, the actuators' gains and limits).
+`doi_jax.deploy` reads the file with NumPy alone (no JAX): `deploy.load(FILE)["eps=1/skill=2"](obs) -> action`,
+the same action as the trained policy (`doi_jax.load_run(RUN).policy_apply`) up to float32 rounding, which
+`doi export` checks on the dataset's observations before it writes. An existing FILE is kept unless --force; the
+file is written under a temporary name and renamed, so a FILE that exists is complete.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import types
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from doi_jax import deploy
+from doi_jax.errors import UserError
+
+PROG = "doi export"
+CHECK_ROWS = 512
+CHECK_TOL = 1e-4  # |Δaction| between the file's NumPy policy and the JAX policy, on actions in (-1, 1)
+
+
+def policy_names(epsilons: np.ndarray, fixed_sigma: np.ndarray, num_skills: int) -> list[tuple[str, dict]]:
+  """(name, entry) of every policy of a run: "expert" first, then each sweep entry's skills."""
+  out = [("expert", {"kind": "expert", "epsilon": None, "fixed_sigma": None, "skill": None, "sweep_index": None})]
+  for e, (eps, fs) in enumerate(zip(np.asarray(epsilons, np.float64), np.asarray(fixed_sigma, np.float64))):
+    label = f"sigma={fs:g}" if math.isfinite(fs) else f"eps={eps:g}"
+    for z in range(int(num_skills)):
+      out.append((f"{label}/skill={z}", {"kind": "skill", "epsilon": float(eps) if math.isfinite(eps) else None,
+                                        "fixed_sigma": float(fs) if math.isfinite(fs) else None, "skill": z,
+                                        "sweep_index": e}))
+  return out
+
+
+def _layers(params: Any) -> list[tuple[np.ndarray, np.ndarray]]:
+  """The Dense layers of a TanhGaussianPolicy's parameters ({"params": {"trunk": {"Dense_i": ...}}}), in order."""
+  trunk = params["params"]["trunk"]
+  names = sorted(trunk, key=lambda k: int(k.rsplit("_", 1)[1]))
+  return [(np.asarray(trunk[k]["kernel"], np.float32), np.asarray(trunk[k]["bias"], np.float32)) for k in names]
+
+
+def folded_layers(params: Any, obs_dim: int, num_skills: int, skill: int) -> list[tuple[np.ndarray, np.ndarray]]:
+  """The policy of one skill as a plain MLP of the normalised observation: the trained network's first layer sees
+  [obs, one-hot(skill)], so its kernel rows for the one-hot enter as a constant, added to the first bias."""
+  layers = _layers(params)
+  w0, b0 = layers[0]
+  if w0.shape[0] != obs_dim + num_skills or not 0 <= skill < num_skills:
+    raise UserError(f"policy's first layer takes {w0.shape[0]} inputs; expected {obs_dim} observations + "
+                    f"{num_skills} skills (skill {skill})")
+  layers[0] = (np.ascontiguousarray(w0[:obs_dim]), (b0 + w0[obs_dim + skill]).astype(np.float32))
+  return layers
+
+
+def control_of(env) -> dict | None:
+  """The env's action → actuator mapping (its `control_mapping()`, None if it has none) and, from its MuJoCo model
+  (`env.mj_model`), the actuators: name, joint, gear, control and force ranges, and a position actuator's PD gains."""
+  mapping = getattr(env, "control_mapping", None)
+  if mapping is None:
+    return None
+  out = dict(mapping())
+  m = getattr(env, "mj_model", None)
+  if m is not None:
+    import mujoco
+    acts = []
+    for i in range(m.nu):
+      a: dict[str, Any] = {"name": mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, i) or f"actuator_{i}"}
+      if m.actuator_trntype[i] == mujoco.mjtTrn.mjTRN_JOINT:
+        a["joint"] = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.actuator_trnid[i, 0]))
+      a["gear"] = round(float(m.actuator_gear[i, 0]), 6)
+      if m.actuator_ctrllimited[i]:
+        a["ctrlrange"] = [round(float(v), 6) for v in m.actuator_ctrlrange[i]]
+      if m.actuator_forcelimited[i]:
+        a["forcerange"] = [round(float(v), 6) for v in m.actuator_forcerange[i]]
+      if m.actuator_biastype[i] == mujoco.mjtBias.mjBIAS_AFFINE and m.actuator_biasprm[i, 1] != 0:
+        a["kp"] = round(float(m.actuator_gainprm[i, 0]), 6)  # MuJoCo's <position>: force = kp·ctrl − kp·q − kv·q̇
+        a["kd"] = round(float(-m.actuator_biasprm[i, 2]), 6)
+      acts.append(a)
+    out["actuators"] = acts
+  return out
+
+
+def _data_attrs(data_dir: Path | None):
+  """The offline file's attributes, without reading its rows (what `env_settings` needs)."""
+  if data_dir is None:
+    return None
+  import h5py
+  path = data_dir / "offline.hdf5"
+  try:
+    with h5py.File(path, "r") as f:
+      attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+  except OSError as e:
+    raise UserError(f"{path}: cannot be read ({e})") from None
+  return types.SimpleNamespace(attrs=attrs)
+
+
+def _offline_observations(data_dir: Path | None, rows: int) -> np.ndarray | None:
+  if data_dir is None:
+    return None
+  import h5py
+  try:
+    with h5py.File(data_dir / "offline.hdf5", "r") as f:
+      obs = f["observations"]
+      idx = np.unique(np.linspace(0, obs.shape[0] - 1, min(rows, obs.shape[0])).astype(np.int64))
+      return np.asarray(obs[idx], np.float32)
+  except (OSError, KeyError):
+    return None
+
+
+def build(run: str | Path, names: Sequence[str] | None = None, data: str | None = None) -> tuple[dict, dict]:
+  """The arrays and metadata of a run's policy file (not written): (arrays, meta). Checks every policy of the file
+  against the trained JAX policy on the dataset's observations (random ones when the data is not at hand)."""
+  import jax
+  from doi_jax import train
+  from doi_jax.doi import networks
+  from doi_jax.evaluation.inputs import LOCOMOTION_ENV, check_run_dir, data_dir_of, env_settings, read_config
+
+  run = Path(run)
+  if not run.is_dir():
+    raise UserError(f"--run {str(run)!r}: no such folder (expected the --out folder of `doi train`)")
+  config = read_config(run) if (run / "config.json").is_file() else {}
+  trained = train.load_run(run)
+  all_names = policy_names(trained.epsilons, trained.fixed_sigma, trained.num_skills)
+  by_name = dict(all_names)
+  if names:
+    unknown = [n for n in names if n not in by_name]
+    if unknown:
+      raise UserError(f"--policies: {', '.join(map(repr, unknown))} not in this run; it has "
+                      f"{', '.join(n for n, _ in all_names)}")
+    if len(set(names)) != len(names):
+      raise UserError(f"--policies names a policy twice: {list(names)}")
+    chosen = [(n, by_name[n]) for n in names]
+  else:
+    chosen = all_names
+
+  data_dir = data_dir_of(data, config)
+  env_name = trained.env_name
+  sim_name = LOCOMOTION_ENV.get(env_name, env_name)
+  import envs
+  known = env_name is not None and sim_name in envs.names()
+  settings = env_settings(_data_attrs(data_dir), data_dir, sim_name) if known else {}
+  control = None
+  notes = []
+  if known:
+    env = envs.make(sim_name, **settings)
+    if env.observation_size != trained.obs_dim or env.action_size != trained.act_dim:
+      raise UserError(f"{run}: policies take {trained.obs_dim} observations / give {trained.act_dim} actions but env "
+                      f"{sim_name} has {env.observation_size} / {env.action_size}")
+    control = control_of(env)
+    obs_names = envs.observation_names(sim_name)
+  else:
+    obs_names = None
+    notes.append(f"env {env_name!r} is not in this project's registry: no observation names or control mapping")
+  if control is None and known:
+    notes.append(f"env {sim_name!r} has no control_mapping(): the file does not say what the action drives")
+
+  obs_mean = np.asarray(trained.obs_mean, np.float32)
+  obs_std = np.asarray(trained.obs_std, np.float32)
+  arrays: dict[str, np.ndarray] = {"obs_mean": obs_mean, "obs_std": obs_std}
+  entries = []
+  policy_params = trained.params["doi"].policy.params
+  expert_params = trained.params["expert"].policy.params
+  for k, (name, entry) in enumerate(chosen):
+    if entry["kind"] == "expert":
+      layers = folded_layers(expert_params, trained.obs_dim, 1, 0)
+    else:
+      params = jax.tree.map(lambda x, e=entry["sweep_index"]: np.asarray(x[e]), policy_params)
+      layers = folded_layers(params, trained.obs_dim, trained.num_skills, entry["skill"])
+    for i, (w, b) in enumerate(layers):
+      arrays[f"p{k}_w{i}"], arrays[f"p{k}_b{i}"] = w, b
+    entries.append({"name": name, **{k2: v for k2, v in entry.items() if k2 != "sweep_index"},
+                    "num_layers": len(layers)})
+
+  meta = {
+      "format": deploy.FORMAT, "format_version": deploy.FORMAT_VERSION,
+      "obs_dim": int(trained.obs_dim), "act_dim": int(trained.act_dim), "policies": entries,
+      "output": {"hidden_activation": "relu", "mean_clamp": float(networks.MEAN_CLAMP),
+                 "log_std_range": [float(networks.LOG_STD_MIN), float(networks.LOG_STD_MAX)],
+                 "action": "tanh(clip(mean) + exp(clip(log_std)) · noise); noise = 0: the deterministic policy"},
+      "observation": {"names": None if obs_names is None else list(obs_names),
+                      "normalisation": "(obs - obs_mean) / obs_std"},
+      "env": env_name, "env_settings": {k: (list(v) if isinstance(v, tuple) else v) for k, v in settings.items()},
+      "control": control,
+      "source": {"run": run.resolve().name, "outer_step": int(trained.outer_step), "config_name": config.get("config_name"),
+                 "dataset_fingerprint": (config.get("dataset") or {}).get("fingerprint")},
+      "notes": notes,
+  }
+  check_rows = _offline_observations(data_dir, CHECK_ROWS)
+  if check_rows is None or check_rows.shape[-1] != trained.obs_dim:
+    rng = np.random.default_rng(0)
+    check_rows = (obs_mean + obs_std * rng.standard_normal((CHECK_ROWS, trained.obs_dim))).astype(np.float32)
+  meta["check"] = check_against_jax(arrays, meta, trained, chosen, check_rows)
+  return arrays, meta
+
+
+def check_against_jax(arrays: dict, meta: dict, trained, chosen, obs: np.ndarray) -> dict:
+  """The largest |action difference| between each policy of the file and the trained JAX policy on `obs`
+  (deterministic, and sampled with the same standard-normal noise); UserError above CHECK_TOL."""
+  import jax.numpy as jnp
+  rng = np.random.default_rng(1)
+  noise = rng.standard_normal((obs.shape[0], trained.act_dim)).astype(np.float32)
+  worst = 0.0
+  for k, (name, entry) in enumerate(chosen):
+    layers = [(arrays[f"p{k}_w{i}"], arrays[f"p{k}_b{i}"]) for i in range(meta["policies"][k]["num_layers"])]
+    p = deploy.Policy(name, layers, arrays["obs_mean"], arrays["obs_std"], trained.act_dim,
+                      meta["output"]["mean_clamp"], meta["output"]["log_std_range"])
+    if entry["kind"] == "expert":
+      ref = np.asarray(trained.expert_apply(jnp.asarray(obs)))
+    else:
+      ref = np.asarray(trained.policy_apply(jnp.asarray(obs), entry["sweep_index"], entry["skill"]))
+    # the sampled action: the JAX policy's own mean and log-std with the same noise
+    dist = _jax_distribution(trained, entry, obs)
+    ref_s = np.tanh(dist[0] + np.exp(dist[1]) * noise)
+    diff = max(float(np.max(np.abs(p(obs) - ref))), float(np.max(np.abs(p(obs, noise) - ref_s))))
+    worst = max(worst, diff)
+    if not diff <= CHECK_TOL:
+      raise UserError(f"exported policy {name!r} differs from the trained one by {diff:.3g} (tolerance "
+                      f"{CHECK_TOL:g}) on {obs.shape[0]} observations: nothing written; please report this")
+  return {"rows": int(obs.shape[0]), "max_abs_action_diff": worst, "tolerance": CHECK_TOL}
+
+
+def _jax_distribution(trained, entry, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+  import jax
+  import jax.numpy as jnp
+  from doi_jax.doi.inference import policy_network
+  net = policy_network(trained.act_dim, trained.config.policy_hidden)
+  x = (jnp.asarray(obs) - trained.obs_mean) / trained.obs_std
+  if entry["kind"] == "expert":
+    params, onehot = trained.params["expert"].policy.params, jnp.ones((obs.shape[0], 1), x.dtype)
+  else:
+    params = jax.tree.map(lambda v: v[entry["sweep_index"]], trained.params["doi"].policy.params)
+    onehot = jax.nn.one_hot(jnp.full((obs.shape[0],), entry["skill"]), trained.num_skills, dtype=x.dtype)
+  m, s = net.apply(params, x, onehot)
+  return np.asarray(m), np.asarray(s)
+
+
+def write(path: Path, arrays: dict, meta: dict, force: bool = False) -> Path:
+  from doi_jax.fileio import atomic_path
+  if path.exists() and not force:
+    raise UserError(f"--out {path}: exists; pass --force to replace it (or choose another --out)")
+  if path.suffix != ".npz":
+    raise UserError(f"--out {path}: the file name must end in .npz")
+  with atomic_path(path) as tmp:
+    with open(tmp, "wb") as f:
+      np.savez(f, meta=np.array(json.dumps(meta, ensure_ascii=False)), **arrays)
+  return path
+
+
+def parser() -> argparse.ArgumentParser:
+  p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
+                              formatter_class=argparse.RawDescriptionHelpFormatter,
+                              epilog="Read the file with NumPy alone: from doi_jax import deploy; "
+                                     "deploy.load(FILE)[NAME](obs). `python -m doi_jax.deploy FILE` describes it.")
+  p.add_argument("--run", required=True, help="the --out folder of `doi train`")
+  p.add_argument("--out", help="the file to write (.npz; default RUN/export/policies.npz)")
+  p.add_argument("--policies", nargs="+", metavar="NAME",
+                 help='only these policies, e.g. expert "eps=1/skill=2" (default: all; names are listed by '
+                      '`python -m doi_jax.deploy FILE` and in the error for an unknown one)')
+  p.add_argument("--data", help="the run's dataset folder, for the env settings and the check's observations "
+                                "(default: the one RUN/config.json records, if it is still there)")
+  p.add_argument("--force", action="store_true", help="replace an existing --out file")
+  return p
+
+
+def main(argv: list[str] | None = None) -> int:
+  args = parser().parse_args(sys.argv[1:] if argv is None else argv)
+  out = Path(args.out) if args.out else Path(args.run) / "export" / "policies.npz"
+  if out.exists() and not args.force:  # before the minutes of loading: nothing would be written
+    raise UserError(f"--out {out}: exists; pass --force to replace it (or choose another --out)")
+  arrays, meta = build(args.run, args.policies, args.data)
+  write(out, arrays, meta, force=args.force)
+  check = meta["check"]
+  print(f"[doi export] {out}: {len(meta['policies'])} policies ({', '.join(p['name'] for p in meta['policies'])}); "
+        f"the NumPy policies match the trained ones to {check['max_abs_action_diff']:.1e} on {check['rows']} "
+        f"observations", flush=True)
+  for n in meta["notes"]:
+    print(f"[doi export] note: {n}", flush=True)
+  print(f"[doi export] use: python -m doi_jax.deploy {out}", flush=True)
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())

@@ -1,0 +1,216 @@
+"""`doi export` and `doi_jax.deploy`: a trained run's policies as a NumPy file that acts as the trained policy."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from doi_jax import deploy, export
+from doi_jax.cli import main as cli_main
+from doi_jax.doi.inference import make_inference_fn, policy_network
+from doi_jax.errors import UserError
+from doi_jax.synthetic import write_synthetic
+
+REPO = Path(__file__).resolve().parents[1]
+TINY_TRAIN = ["--num-skills", "3", "--batch-size", "16", "--outer-steps", "2", "--grad-steps", "2",
+              "--classifier-steps", "5", "--expert-value-steps", "5", "--expert-policy-steps", "20",
+              "--value-hidden", "8", "--policy-hidden", "16", "16", "--disc-hidden", "8", "--classifier-hidden", "8",
+              "--disdain-members", "2", "--checkpoint-every", "2", "--epsilon", "0", "1",
+              "--skill-policy-init", "random"]
+
+
+def test_folded_layers_act_as_the_skill_conditioned_network():
+  """Folding the skill's one-hot into the first bias gives each skill's own policy (random parameters, so that
+  every skill acts differently and a wrong row would show)."""
+  obs_dim, act_dim, skills = 5, 3, 4
+  net = policy_network(act_dim, (16, 8))
+  params = net.init(jax.random.PRNGKey(0), jnp.zeros((1, obs_dim)), jnp.zeros((1, skills)))
+  params = jax.tree.map(lambda x: x + 0.3 * jax.random.normal(jax.random.PRNGKey(1), x.shape), params)
+  mean, std = np.linspace(-1, 1, obs_dim).astype(np.float32), np.linspace(0.5, 2, obs_dim).astype(np.float32)
+  act = make_inference_fn(jax.tree.map(lambda x: x[None], params), mean, std, act_dim=act_dim, hidden=(16, 8),
+                          num_skills=skills)
+  obs = np.random.default_rng(0).normal(size=(64, obs_dim)).astype(np.float32) * 3
+  outs = []
+  for z in range(skills):
+    layers = export.folded_layers(params, obs_dim, skills, z)
+    assert [w.shape for w, _ in layers] == [(obs_dim, 16), (16, 8), (8, 2 * act_dim)]
+    p = deploy.Policy(f"s{z}", layers, mean, std, act_dim, 7.24, (-5.0, 2.0))
+    ref = np.asarray(act(jnp.asarray(obs), 0, z))
+    np.testing.assert_allclose(p(obs), ref, atol=1e-5)
+    outs.append(p(obs))
+  assert min(np.max(np.abs(outs[i] - outs[j])) for i in range(skills) for j in range(i)) > 1e-2
+  with pytest.raises(UserError, match="first layer takes"):
+    export.folded_layers(params, obs_dim, skills + 1, 0)
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+  root = tmp_path_factory.mktemp("export")
+  data = write_synthetic(root / "data", n_episodes=10, episode_length=20, seed=0)
+  run = root / "run"
+  assert cli_main(["train", "--data", str(data), "--out", str(run), *TINY_TRAIN]) == 0
+  return root, data, run
+
+
+def test_export_writes_every_policy_and_they_act_as_the_trained_ones(tiny_run, capsys):
+  from doi_jax import load_run
+  root, data, run = tiny_run
+  assert cli_main(["export", "--run", str(run)]) == 0
+  out = run / "export" / "policies.npz"
+  assert "match the trained ones" in capsys.readouterr().out
+  pols = deploy.load(out)
+  assert pols.names == ("expert", "eps=0/skill=0", "eps=0/skill=1", "eps=0/skill=2", "eps=1/skill=0",
+                        "eps=1/skill=1", "eps=1/skill=2")
+  assert pols["eps=1/skill=2"].info == {"kind": "skill", "epsilon": 1.0, "fixed_sigma": None, "skill": 2}
+  assert pols.meta["check"]["max_abs_action_diff"] <= export.CHECK_TOL
+  assert not [f for f in out.parent.iterdir() if f.name != out.name]  # no temporary file left behind
+
+  trained = load_run(run)
+  obs = np.asarray(json.loads(json.dumps(
+      np.random.default_rng(3).normal(size=(32, trained.obs_dim)).tolist())), np.float32)
+  np.testing.assert_allclose(pols["expert"](obs), np.asarray(trained.expert_apply(jnp.asarray(obs))), atol=1e-5)
+  acts = {}
+  for e in range(2):
+    for z in range(3):
+      name = f"eps={int(trained.epsilons[e])}/skill={z}"
+      acts[name] = pols[name](obs)
+      np.testing.assert_allclose(acts[name], np.asarray(trained.policy_apply(jnp.asarray(obs), e, z)), atol=1e-5)
+  assert np.max(np.abs(acts["eps=1/skill=0"] - acts["eps=1/skill=1"])) > 1e-4  # skills are told apart
+  noise = np.random.default_rng(4).standard_normal((32, trained.act_dim)).astype(np.float32)
+  sampled = pols["eps=1/skill=2"](obs, noise=noise)
+  assert np.all(np.abs(sampled) < 1) and np.max(np.abs(sampled - acts["eps=1/skill=2"])) > 1e-3
+
+  # the reader alone: a fresh interpreter that imports only NumPy and the module file, not JAX
+  code = ("import sys, importlib.util as u; s = u.spec_from_file_location('deploy', sys.argv[1]); "
+          "m = u.module_from_spec(s); s.loader.exec_module(m); p = m.load(sys.argv[2]); "
+          "import numpy as np; print(p['expert'](np.zeros(p['expert'].obs_dim)).shape, 'jax' in sys.modules)")
+  r = subprocess.run([sys.executable, "-c", code, str(REPO / "doi_jax" / "deploy.py"), str(out)],
+                     capture_output=True, text=True, timeout=120)
+  assert r.returncode == 0, r.stderr
+  assert r.stdout.split() == [f"({trained.act_dim},)", "False"]
+  r = subprocess.run([sys.executable, "-m", "doi_jax.deploy", str(out)], capture_output=True, text=True,
+                     timeout=120, cwd=REPO)
+  assert r.returncode == 0 and "7 policies" in r.stdout and "eps=1/skill=2" in r.stdout, r.stdout + r.stderr
+
+
+def test_export_refuses_bad_input_and_keeps_what_exists(tiny_run, capsys, tmp_path):
+  root, data, run = tiny_run
+  out = tmp_path / "two.npz"
+  assert cli_main(["export", "--run", str(run), "--out", str(out), "--policies", "eps=1/skill=0", "expert"]) == 0
+  assert deploy.load(out).names == ("eps=1/skill=0", "expert")
+  before = out.read_bytes()
+  assert cli_main(["export", "--run", str(run), "--out", str(out)]) == 2
+  assert "exists; pass --force" in capsys.readouterr().err
+  assert out.read_bytes() == before
+  assert cli_main(["export", "--run", str(run), "--out", str(tmp_path / "x.npz"), "--policies", "eps=2/skill=0"]) == 2
+  err = capsys.readouterr().err
+  assert "'eps=2/skill=0' not in this run" in err and "eps=1/skill=2" in err
+  assert cli_main(["export", "--run", str(run), "--out", str(tmp_path / "x.npz"), "--policies", "expert",
+                   "expert"]) == 2
+  assert "twice" in capsys.readouterr().err
+  assert cli_main(["export", "--run", str(run), "--out", str(tmp_path / "x.txt")]) == 2
+  assert "must end in .npz" in capsys.readouterr().err
+  assert cli_main(["export", "--run", str(tmp_path / "nope")]) == 2
+  assert "no such folder" in capsys.readouterr().err
+  assert cli_main(["export", "--run", str(run), "--out", str(tmp_path / "x.npz"), "--data", str(tmp_path)]) == 2
+  assert "no offline.hdf5" in capsys.readouterr().err
+  assert not (tmp_path / "x.npz").exists() and not (tmp_path / "x.txt").exists()
+  assert cli_main(["export", "--run", str(run), "--out", str(out), "--force", "--policies", "expert"]) == 0
+  assert deploy.load(out).names == ("expert",)
+
+
+def test_deploy_reader_names_the_file_and_field_of_a_bad_file(tiny_run, tmp_path):
+  root, data, run = tiny_run
+  good = tmp_path / "good.npz"
+  assert cli_main(["export", "--run", str(run), "--out", str(good), "--policies", "expert"]) == 0
+  with np.load(good) as f:
+    arrays = {k: f[k] for k in f.files}
+  meta = json.loads(str(arrays["meta"]))
+
+  def write(name, **change):
+    path = tmp_path / name
+    a = {**arrays, **{k: v for k, v in change.items() if v is not None}}
+    for k in [k for k, v in change.items() if v is None]:
+      a.pop(k)
+    np.savez(path, **a)
+    return path
+
+  cases = [
+      (write("nometa.npz", meta=None), "no `meta` entry"),
+      (write("version.npz", meta=np.array(json.dumps({**meta, "format_version": 99}))), "format_version"),
+      (write("format.npz", meta=np.array(json.dumps({**meta, "format": "other"}))), "meta.format"),
+      (write("std.npz", obs_std=np.zeros_like(arrays["obs_std"])), "obs_std"),
+      (write("layer.npz", p0_w1=arrays["p0_w1"][:, :1]), "layer 1"),
+      (write("missing.npz", p0_b0=None), "missing array 'p0_b0'"),
+      (write("nan.npz", p0_w0=np.full_like(arrays["p0_w0"], np.nan)), "non-finite"),
+  ]
+  for path, msg in cases:
+    with pytest.raises(deploy.PolicyFileError, match=msg) as e:
+      deploy.load(path)
+    assert str(path) in str(e.value)
+  junk = tmp_path / "junk.npz"
+  junk.write_bytes(b"not a zip")
+  with pytest.raises(deploy.PolicyFileError, match="cannot be read"):
+    deploy.load(junk)
+  with pytest.raises(deploy.PolicyFileError, match="no such file"):
+    deploy.load(tmp_path / "absent.npz")
+  p = deploy.load(good)
+  with pytest.raises(KeyError, match="no policy 'eps=0/skill=0'; it has expert"):
+    p["eps=0/skill=0"]
+  with pytest.raises(ValueError, match="expected"):
+    p["expert"](np.zeros(3))
+
+
+@pytest.mark.parametrize("name,gears", [("walker2d", [100.0] * 6), ("halfcheetah", [120.0, 90.0, 60.0, 120.0, 60.0, 30.0]),
+                                        ("ant", [150.0] * 8)])
+def test_control_mapping_of_the_d4rl_envs_is_gyms(name, gears):
+  """The actuators a user must drive, as gym's v2 models define them (torque = gear · action)."""
+  import envs
+  env = envs.make(name)
+  c = export.control_of(env)
+  assert [a["gear"] for a in c["actuators"]] == gears
+  assert all(a["ctrlrange"] == [-1.0, 1.0] for a in c["actuators"])
+  assert c["dt"] == pytest.approx({"walker2d": 0.008, "halfcheetah": 0.05, "ant": 0.05}[name])
+  assert c["dt"] == pytest.approx(float(env.dt))
+
+
+def test_control_mapping_of_solo12_is_the_pd_the_env_simulates():
+  import envs
+  from envs.solo12 import constants as C
+  c = export.control_of(envs.make("solo12_locomotion"))
+  assert c["dt"] == pytest.approx(0.02) and c["lag_s"] == pytest.approx(0.015)
+  assert c["joint_order"] == list(C.JOINTS) == [a["joint"] for a in c["actuators"]]
+  assert all(a["kp"] == C.KP and a["kd"] == C.KD and a["forcerange"] == [-C.TORQUE_LIMIT, C.TORQUE_LIMIT]
+             for a in c["actuators"])
+  np.testing.assert_allclose(c["default_pose"], C.DEFAULT_POSE, atol=1e-6)
+  assert c["action_scale"] == C.ACTION_SCALE
+  no_lag = export.control_of(envs.make("solo12_locomotion", lag_steps=0))
+  assert no_lag["lag_s"] == 0 and "sent 0 ms later" in no_lag["mapping"]
+
+
+def test_export_of_a_solo12_run_says_what_the_robot_must_feed_and_do(tmp_path):
+  """The observation names, the command the data was collected with, and the PD mapping travel with the policies."""
+  from test_eval import _write_tiny_solo12_data
+  data = _write_tiny_solo12_data(tmp_path / "data")
+  run = tmp_path / "run"
+  assert cli_main(["train", "--data", str(data), "--out", str(run), *TINY_TRAIN]) == 0
+  out = tmp_path / "solo.npz"
+  assert cli_main(["export", "--run", str(run), "--out", str(out)]) == 0
+  pols = deploy.load(out)
+  m = pols.meta
+  assert m["env"] == "solo12_locomotion" and m["obs_dim"] == 48 and m["act_dim"] == 12
+  names = m["observation"]["names"]
+  assert len(names) == 48 and names[:3] == ["lin_vel_0", "lin_vel_1", "lin_vel_2"] and names[45:] == [
+      "command_0", "command_1", "command_2"]
+  assert m["env_settings"]["fixed_command"] == [1.0, 0.0, 0.0]
+  assert m["control"]["dt"] == pytest.approx(0.02) and len(m["control"]["actuators"]) == 12
+  assert m["check"]["rows"] == 60  # the dataset's own observations
+  text = deploy.describe(pols)
+  assert "every 0.02 s" in text and "kp 5.0" in text and "command_2" in text
