@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"doi: error: unknown command {cmd!r}; choose from {', '.join(COMMANDS)}", file=sys.stderr)
     return 2
   try:
-    if cmd == "collect" and not any(a in ("-h", "--help") for a in rest):
+    if cmd in ("collect", "export") and not any(a in ("-h", "--help") for a in rest):
       import_mjx_quietly()  # `doi eval` does it once it has chosen MuJoCo's OpenGL backend
     module = importlib.import_module(COMMANDS[cmd][0])
     return int(module.main(rest) or 0)

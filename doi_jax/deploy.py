@@ -189,6 +189,8 @@ def describe(policies: PolicySet) -> str:
   obs = m.get("observation") or {}
   if obs.get("names"):
     lines.append("observation: " + ", ".join(obs["names"]))
+  if obs.get("description"):
+    lines.append(f"  ({obs['description']})")
   ctrl = m.get("control")
   if ctrl:
     lines.append(f"control: every {ctrl.get('dt')} s; {ctrl.get('mapping')}")

@@ -158,9 +158,10 @@ def build(run: str | Path, names: Sequence[str] | None = None, data: str | None 
       raise UserError(f"{run}: policies take {trained.obs_dim} observations / give {trained.act_dim} actions but env "
                       f"{sim_name} has {env.observation_size} / {env.action_size}")
     control = control_of(env)
+    obs_text = None if control is None else control.pop("observation", None)
     obs_names = envs.observation_names(sim_name)
   else:
-    obs_names = None
+    obs_names = obs_text = None
     notes.append(f"env {env_name!r} is not in this project's registry: no observation names or control mapping")
   if control is None and known:
     notes.append(f"env {sim_name!r} has no control_mapping(): the file does not say what the action drives")
@@ -188,7 +189,7 @@ def build(run: str | Path, names: Sequence[str] | None = None, data: str | None 
       "output": {"hidden_activation": "relu", "mean_clamp": float(networks.MEAN_CLAMP),
                  "log_std_range": [float(networks.LOG_STD_MIN), float(networks.LOG_STD_MAX)],
                  "action": "tanh(clip(mean) + exp(clip(log_std)) · noise); noise = 0: the deterministic policy"},
-      "observation": {"names": None if obs_names is None else list(obs_names),
+      "observation": {"names": None if obs_names is None else list(obs_names), "description": obs_text,
                       "normalisation": "(obs - obs_mean) / obs_std"},
       "env": env_name, "env_settings": {k: (list(v) if isinstance(v, tuple) else v) for k, v in settings.items()},
       "control": control,

@@ -195,22 +195,60 @@ def test_control_mapping_of_solo12_is_the_pd_the_env_simulates():
   assert no_lag["lag_s"] == 0 and "sent 0 ms later" in no_lag["mapping"]
 
 
-def test_export_of_a_solo12_run_says_what_the_robot_must_feed_and_do(tmp_path):
-  """The observation names, the command the data was collected with, and the PD mapping travel with the policies."""
+@pytest.fixture(scope="module")
+def solo12_export(tmp_path_factory):
   from test_eval import _write_tiny_solo12_data
-  data = _write_tiny_solo12_data(tmp_path / "data")
-  run = tmp_path / "run"
+  root = tmp_path_factory.mktemp("export_solo12")
+  data = _write_tiny_solo12_data(root / "data")
+  run = root / "run"
   assert cli_main(["train", "--data", str(data), "--out", str(run), *TINY_TRAIN]) == 0
-  out = tmp_path / "solo.npz"
+  out = root / "solo.npz"
   assert cli_main(["export", "--run", str(run), "--out", str(out)]) == 0
-  pols = deploy.load(out)
+  return out
+
+
+def test_export_of_a_solo12_run_says_what_the_robot_must_feed_and_do(solo12_export):
+  """The observation names, the command the data was collected with, and the PD mapping travel with the policies."""
+  pols = deploy.load(solo12_export)
   m = pols.meta
   assert m["env"] == "solo12_locomotion" and m["obs_dim"] == 48 and m["act_dim"] == 12
   names = m["observation"]["names"]
   assert len(names) == 48 and names[:3] == ["lin_vel_0", "lin_vel_1", "lin_vel_2"] and names[45:] == [
       "command_0", "command_1", "command_2"]
+  assert "base frame" in m["observation"]["description"]
   assert m["env_settings"]["fixed_command"] == [1.0, 0.0, 0.0]
   assert m["control"]["dt"] == pytest.approx(0.02) and len(m["control"]["actuators"]) == 12
   assert m["check"]["rows"] == 60  # the dataset's own observations
   text = deploy.describe(pols)
   assert "every 0.02 s" in text and "kp 5.0" in text and "command_2" in text
+
+
+def _with_random_policy(src: Path, dst: Path, lag_s: float) -> Path:
+  """The file with π_E's weights replaced by random ones (the tiny run's policies barely move the joints) and the
+  control entry's lag set to lag_s."""
+  with np.load(src) as f:
+    a = {k: f[k] for k in f.files}
+  meta = json.loads(str(a["meta"]))
+  rng = np.random.default_rng(0)
+  for k in [k for k in a if k.startswith("p0_")]:
+    a[k] = (0.5 * rng.standard_normal(a[k].shape)).astype(np.float32)
+  meta["control"]["lag_s"] = lag_s
+  np.savez(dst, **{**a, "meta": np.array(json.dumps(meta))})
+  return dst
+
+
+@pytest.mark.slow
+def test_the_files_control_loop_in_plain_mujoco_follows_the_mjx_env(solo12_export, tmp_path):
+  """experiments/sim2sim.py runs a policy in MuJoCo's C simulator by the file's observation and control entries
+  alone. With the file as written, it follows doi eval's MJX env to ~1e-6 over 10 control steps of a policy that
+  swings the joints; with the lag left out (a wrong control entry), the two part by centimetres."""
+  from repo_scripts import load_script
+  sim2sim = load_script("experiments/sim2sim.py")
+  right = sim2sim.run(str(_with_random_policy(solo12_export, tmp_path / "right.npz", 0.015)), "expert", 1, 0.5, 0)
+  wrong = sim2sim.run(str(_with_random_policy(solo12_export, tmp_path / "wrong.npz", 0.0)), "expert", 1, 0.5, 0)
+  assert right["lag_physics_steps"] == 3 and wrong["lag_physics_steps"] == 0
+  assert right["reset_obs_gap"] < 1e-5
+  assert right["qpos_gap_after"]["10"] < 1e-4, right["qpos_gap_after"]  # later, contacts make them part
+  assert wrong["qpos_gap_after"]["5"] > 1e-2, wrong["qpos_gap_after"]
+  moved = right["episodes_detail"]["mujoco"][0]
+  assert moved["steps"] == 25 and abs(moved["mean_vx"]) > 1e-2  # the random policy does move the robot

@@ -243,6 +243,10 @@ class Solo12Locomotion(Env):
         "action_scale": C.ACTION_SCALE,
         "lag_s": lag_s,
         "physics_dt": C.PHYSICS_DT,
+        "observation": ("lin_vel and ang_vel: the base's linear (m/s) and angular (rad/s) velocity in the base "
+                        "frame; gravity: the unit vector (0, 0, -1) of the world in the base frame; joint_pos: joint "
+                        "angles minus default_pose and joint_vel (rad/s), both in joint_order; last_action: the "
+                        "previous action (0 at the start); command: (vx, vy, wz) to track, in the base frame"),
     }
 
   def reset(self, rng: jax.Array) -> State:
