@@ -9,7 +9,7 @@ is computed from `MjData` by the file's `observation` description, the joint tar
 action_scale · action, held back by the file's lag (`lag_s`, in physics steps) and sent to the model's position
 actuators every physics step. Beside it, the same policy acts in this project's MJX env (`doi eval`'s simulator)
 from the same start states (domain randomisation and observation noise off in both). It prints and writes, for
-both: mean forward velocity, |vx − command|, falls, and how far the two trajectories are apart after the first
+both: mean forward velocity, |mean vx − command|, the time mean of |vx − command| (`doi eval`'s velocity error), falls, and how far the two trajectories are apart after the first
 control steps (they part later, as two simulators of contact do).
 
 The MJX env differs from the robot's loop in nothing the file does not state; if the two agree, the file says
@@ -146,6 +146,7 @@ def run(policy_file: str, name: str, episodes: int, seconds: float, seed: int) -
         apart.append(float(np.max(np.abs(loop.d.qpos - np.asarray(state.pipeline_state.qpos)))))
     for key, vx, fell in (("mujoco", vx_c, fell_c), ("mjx", vx_j, fell_j)):
       out[key].append({"mean_vx": float(np.mean(vx)), "abs_vx_error": float(abs(np.mean(vx) - loop.command[0])),
+                       "vel_err": float(np.mean(np.abs(np.asarray(vx) - loop.command[0]))),
                        "fell": fell, "steps": len(vx)})
     out["apart"].append({"reset_obs_gap": gap, "qpos_gap_by_step": apart})
   summary = {"policies": str(policy_file), "name": name, "episodes": episodes, "seconds": seconds,
@@ -153,6 +154,7 @@ def run(policy_file: str, name: str, episodes: int, seconds: float, seed: int) -
   for key in ("mujoco", "mjx"):
     vx = np.array([e["mean_vx"] for e in out[key]])
     summary[key] = {"mean_vx": float(vx.mean()), "abs_vx_error": float(np.mean([e["abs_vx_error"] for e in out[key]])),
+                    "vel_err": float(np.mean([e["vel_err"] for e in out[key]])),
                     "falls": int(sum(e["fell"] for e in out[key]))}
   gaps = [a["qpos_gap_by_step"] for a in out["apart"]]
   summary["qpos_gap_after"] = {str(k): float(np.max([g[k - 1] for g in gaps if len(g) >= k]))
@@ -178,8 +180,8 @@ def main(argv: list[str] | None = None) -> int:
     return 2
   for key, what in (("mujoco", "MuJoCo (C), the file's loop"), ("mjx", "MJX env (doi eval)")):
     r = s[key]
-    print(f"{what:<30} mean vx {r['mean_vx']:.3f} m/s, |vx - {s['command'][0]:g}| {r['abs_vx_error']:.3f}, "
-          f"falls {r['falls']}/{s['episodes']}")
+    print(f"{what:<30} mean vx {r['mean_vx']:.3f} m/s, |mean vx - {s['command'][0]:g}| {r['abs_vx_error']:.3f}, "
+          f"mean |vx - {s['command'][0]:g}| {r['vel_err']:.3f} (as doi eval), falls {r['falls']}/{s['episodes']}")
   print(f"largest |qpos| gap between the two after 1/5/10/25 control steps: "
         + ", ".join(f"{v:.2g}" for v in s["qpos_gap_after"].values()) + f"; at reset (observation) "
         f"{s['reset_obs_gap']:.2g}")
