@@ -84,7 +84,8 @@ def control_of(env) -> dict | None:
       if m.actuator_forcelimited[i]:
         a["forcerange"] = [round(float(v), 6) for v in m.actuator_forcerange[i]]
       if m.actuator_biastype[i] == mujoco.mjtBias.mjBIAS_AFFINE and m.actuator_biasprm[i, 1] != 0:
-        a["kp"] = round(float(m.actuator_gainprm[i, 0]), 6)  # MuJoCo's <position>: force = kp·ctrl − kp·q − kv·q̇
+        # MuJoCo's <position>: force = kp·ctrl − kp·q − kv·q̇
+        a["kp"] = round(float(m.actuator_gainprm[i, 0]), 6)
         a["kd"] = round(float(-m.actuator_biasprm[i, 2]), 6)
       acts.append(a)
     out["actuators"] = acts
@@ -193,7 +194,8 @@ def build(run: str | Path, names: Sequence[str] | None = None, data: str | None 
                       "normalisation": "(obs - obs_mean) / obs_std"},
       "env": env_name, "env_settings": {k: (list(v) if isinstance(v, tuple) else v) for k, v in settings.items()},
       "control": control,
-      "source": {"run": run.resolve().name, "outer_step": int(trained.outer_step), "config_name": config.get("config_name"),
+      "source": {"run": run.resolve().name, "outer_step": int(trained.outer_step),
+                 "config_name": config.get("config_name"),
                  "dataset_fingerprint": (config.get("dataset") or {}).get("fingerprint")},
       "notes": notes,
   }

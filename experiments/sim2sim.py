@@ -9,11 +9,11 @@ is computed from `MjData` by the file's `observation` description, the joint tar
 action_scale · action, held back by the file's lag (`lag_s`, in physics steps) and sent to the model's position
 actuators every physics step. Beside it, the same policy acts in this project's MJX env (`doi eval`'s simulator)
 from the same start states (domain randomisation and observation noise off in both). It prints and writes, for
-both: mean forward velocity, |mean vx − command|, the time mean of |vx − command| (`doi eval`'s velocity error), falls, and how far the two trajectories are apart after the first
-control steps (they part later, as two simulators of contact do).
+both: mean forward velocity, |mean vx − command|, the time mean of |vx − command| (`doi eval`'s velocity
+error), falls, and how far the two trajectories are apart after the first control steps (later, contact events
+make two simulators part).
 
-The MJX env differs from the robot's loop in nothing the file does not state; if the two agree, the file says
-enough to run the policy elsewhere.
+If the two agree, the file says enough to run the policy outside this project's simulator.
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ def observe(qpos: np.ndarray, qvel: np.ndarray, last_action: np.ndarray, command
 
 
 class MujocoLoop:
-  """The policy file's control loop on a `mujoco.MjModel`: observation → action → lagged joint targets → mj_step."""
+  """The policy file's control loop on a `mujoco.MjModel`: observation → action → lagged targets → mj_step."""
 
   def __init__(self, mj_model, meta: dict):
     import mujoco

@@ -168,7 +168,8 @@ def test_deploy_reader_names_the_file_and_field_of_a_bad_file(tiny_run, tmp_path
     p["expert"](np.zeros(3))
 
 
-@pytest.mark.parametrize("name,gears", [("walker2d", [100.0] * 6), ("halfcheetah", [120.0, 90.0, 60.0, 120.0, 60.0, 30.0]),
+@pytest.mark.parametrize("name,gears", [("walker2d", [100.0] * 6),
+                                        ("halfcheetah", [120.0, 90.0, 60.0, 120.0, 60.0, 30.0]),
                                         ("ant", [150.0] * 8)])
 def test_control_mapping_of_the_d4rl_envs_is_gyms(name, gears):
   """The actuators a user must drive, as gym's v2 models define them (torque = gear · action)."""
@@ -179,6 +180,7 @@ def test_control_mapping_of_the_d4rl_envs_is_gyms(name, gears):
   assert all(a["ctrlrange"] == [-1.0, 1.0] for a in c["actuators"])
   assert c["dt"] == pytest.approx({"walker2d": 0.008, "halfcheetah": 0.05, "ant": 0.05}[name])
   assert c["dt"] == pytest.approx(float(env.dt))
+  assert c["observation"].startswith("qpos[")
 
 
 def test_control_mapping_of_solo12_is_the_pd_the_env_simulates():

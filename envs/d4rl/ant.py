@@ -100,6 +100,10 @@ class Ant(D4RLEnv, _brax.Ant):
   """brax's Ant on MJX with gym's 111-d observation and the D4RLEnv layer."""
 
   NAME = NAME
+  OBSERVATION = ("qpos[2:] (torso z, torso quaternion w x y z, 8 joint angles), qvel (14: torso linear velocity in the "
+                 "world frame, torso angular velocity, 8 joint velocities), then 84 contact-force entries that are 0 "
+                 "(as in D4RL's ant-v2 files) unless the env was made with contact_forces=True, in gym's Ant-v2 order "
+                 "(the names)")
 
   def __init__(self, config: AntConfig = AntConfig()):
     self.config = config

@@ -107,7 +107,7 @@ class D4RLEnv:
             "mapping": (f"actuator control = action (the actuators' order); each actuator's force = gear · control, "
                         f"held for {self._n_frames} physics steps of {float(self.sys.opt.timestep):.6g} s"),
             "physics_dt": round(float(self.sys.opt.timestep), 6),
-            "observation": "gym's v2 layout of this robot (the names: joint positions, then velocities)"}
+            "observation": self.OBSERVATION}
 
   def reset(self, rng: jax.Array) -> State:
     return self._finish(super().reset(rng))

@@ -50,6 +50,8 @@ class HalfCheetah(D4RLEnv, _brax.Halfcheetah):
   """brax's Halfcheetah on MJX with the D4RLEnv layer (fixed sizes, float32, info keys, non-finite guard)."""
 
   NAME = NAME
+  OBSERVATION = ("qpos[1:] (torso z offset from the start, torso pitch, 6 joint angles), then qvel (9: torso x, z and "
+                 "pitch velocity, 6 joint velocities), unclipped, in gym's HalfCheetah-v2 order (the names)")
 
   def __init__(self, config: HalfCheetahConfig = HalfCheetahConfig()):
     self.config = config
