@@ -69,7 +69,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"doi {cmd}: error: {e}", file=sys.stderr)
     return 2
   except KeyboardInterrupt:
-    print(f"doi {cmd}: interrupted; run the same command again to resume", file=sys.stderr)
+    if cmd in ("collect", "train"):
+      print(f"doi {cmd}: interrupted; run the same command again to resume", file=sys.stderr)
+    else:
+      print(f"doi {cmd}: interrupted; nothing half-written was left in place of its output", file=sys.stderr)
     return 130
 
 

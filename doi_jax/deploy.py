@@ -13,12 +13,14 @@ or MuJoCo; it can also be copied there on its own (`doi_jax/deploy.py` has no ot
 
     python -m doi_jax.deploy FILE          # what a file holds: policies, observation layout, control
 
-The file (`.npz`, written by `doi export`; read with `allow_pickle=False`):
-  meta            a 0-d string: JSON with `format` ("doi-jax-policies"), `format_version`, `obs_dim`, `act_dim`,
-                  `policies` (one entry per policy: name, kind "expert" | "skill", epsilon, fixed_sigma, skill,
-                  num_layers), `output` (how the last layer becomes an action), `observation` (names of the
-                  entries, in order), `control` (the env's action → actuator mapping, control period, actuators),
-                  `env`, `env_settings`, and where it came from (`source`).
+The file (`.npz`, a zip of `.npy` arrays, written by `doi export`; read with `allow_pickle=False`):
+  meta            a 0-d NumPy unicode string (dtype '<U…', 4 bytes per character): JSON with `format`
+                  ("doi-jax-policies"), `format_version`, `obs_dim`, `act_dim`, `policies` (one entry per policy:
+                  name, kind "expert" | "skill", epsilon, fixed_sigma, skill, num_layers), `output` (how the last
+                  layer becomes an action), `observation` (names of the entries in order, and what they are),
+                  `control` (the env's control period, action → actuator mapping and actuators), `env`,
+                  `env_settings`, where it came from (`source`), `check` (how far the NumPy policies were from the
+                  trained ones, on how many observations of which kind) and `notes`.
   obs_mean, obs_std   f32[D]: the policy sees (obs - obs_mean) / obs_std.
   p{k}_w{i}, p{k}_b{i}  f32 kernel [in, out] and bias [out] of layer i of policy k (the order of `policies`).
                   Hidden layers apply ReLU; the last layer has 2·A outputs: the pre-tanh mean (first A) and the log
@@ -64,10 +66,15 @@ class Policy:
     return f"Policy({self.name!r}, layers {'-'.join(map(str, sizes))}, actions {self.act_dim})"
 
   def distribution(self, obs) -> tuple[np.ndarray, np.ndarray]:
-    """(mean, log_std) of the pre-tanh Gaussian, each [..., A], clipped as the trained network clips them."""
+    """(mean, log_std) of the pre-tanh Gaussian, each [..., A], clipped as the trained network clips them.
+    ValueError for an observation of the wrong size or with non-finite entries (a sensor fault should not become
+    an action)."""
     x = np.asarray(obs, np.float32)
     if x.shape[-1:] != (self.obs_dim,):
       raise ValueError(f"policy {self.name!r}: observation has shape {x.shape}; expected [..., {self.obs_dim}]")
+    if not np.all(np.isfinite(x)):
+      bad = np.flatnonzero(~np.all(np.isfinite(x.reshape(-1, self.obs_dim)), axis=0))
+      raise ValueError(f"policy {self.name!r}: observation entries {bad.tolist()} are not finite")
     x = (x - self.obs_mean) / self.obs_std
     for i, (w, b) in enumerate(self.layers):
       x = x @ w + b
@@ -78,10 +85,15 @@ class Policy:
             np.clip(log_std, self.log_std_range[0], self.log_std_range[1]))
 
   def __call__(self, obs, noise=None) -> np.ndarray:
+    """The action for `obs` [..., D]: deterministic (tanh of the mean) without `noise`, else a sample with
+    `noise` standard-normal draws of the action's shape [..., A]."""
     mean, log_std = self.distribution(obs)
     if noise is None:
       return np.tanh(mean)
-    return np.tanh(mean + np.exp(log_std) * np.asarray(noise, np.float32))
+    noise = np.asarray(noise, np.float32)
+    if noise.shape != mean.shape:
+      raise ValueError(f"policy {self.name!r}: noise has shape {noise.shape}; expected the action's {mean.shape}")
+    return np.tanh(mean + np.exp(log_std) * noise)
 
 
 class PolicySet(Mapping[str, Policy]):
@@ -119,7 +131,8 @@ def load(path: str | os.PathLike) -> PolicySet:
     with np.load(path, allow_pickle=False) as f:
       arrays = {k: np.asarray(f[k]) for k in f.files}
   except Exception as e:  # not a zip / truncated / pickled objects
-    raise PolicyFileError(f"{path}: cannot be read as a policy file ({type(e).__name__}: {e})") from None
+    raise PolicyFileError(f"{path}: cannot be read as a policy file (not an .npz of plain arrays: "
+                          f"{type(e).__name__}: {e})") from None
 
   def bad(what: str) -> PolicyFileError:
     return PolicyFileError(f"{path}: {what}")
@@ -200,14 +213,23 @@ def describe(policies: PolicySet) -> str:
     lines.append("control: not known for this env (map the action to your actuators as the env you trained on did)")
   if m.get("env_settings"):
     lines.append(f"env settings of the data: {json.dumps(m['env_settings'])}")
+  check = m.get("check") or {}
+  if check:
+    lines.append(f"checked against the trained policies: largest action difference "
+                 f"{check.get('max_abs_action_diff', float('nan')):.1e} on {check.get('rows')} "
+                 f"{check.get('observations', '')} observations")
+  for note in m.get("notes") or []:
+    lines.append(f"note: {note}")
   return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
   argv = sys.argv[1:] if argv is None else argv
   if len(argv) != 1 or argv[0] in ("-h", "--help"):
-    print("usage: python -m doi_jax.deploy FILE   (a policy file written by `doi export`)", file=sys.stderr)
-    return 0 if argv[:1] in (["-h"], ["--help"]) else 2
+    helped = argv[:1] in (["-h"], ["--help"])
+    print("usage: python -m doi_jax.deploy FILE   (a policy file written by `doi export`)",
+          file=sys.stdout if helped else sys.stderr)
+    return 0 if helped else 2
   try:
     print(describe(load(argv[0])))
   except PolicyFileError as e:

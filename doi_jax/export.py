@@ -18,7 +18,6 @@ import argparse
 import json
 import math
 import sys
-import types
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -33,15 +32,54 @@ CHECK_TOL = 1e-4  # |Δaction| between the file's NumPy policy and the JAX polic
 
 
 def policy_names(epsilons: np.ndarray, fixed_sigma: np.ndarray, num_skills: int) -> list[tuple[str, dict]]:
-  """(name, entry) of every policy of a run: "expert" first, then each sweep entry's skills."""
+  """(name, entry) of every policy of a run: "expert" first, then each sweep entry's skills ("eps=1/skill=2",
+  "sigma=0.5/skill=2"). Sweep entries whose labels coincide (the same ε twice) get their index: "eps=1#0", "eps=1#1"."""
+  eps_all, fs_all = np.asarray(epsilons, np.float64), np.asarray(fixed_sigma, np.float64)
+  labels = [f"sigma={fs:g}" if math.isfinite(fs) else f"eps={eps:g}" for eps, fs in zip(eps_all, fs_all)]
+  labels = [f"{lab}#{e}" if labels.count(lab) > 1 else lab for e, lab in enumerate(labels)]
   out = [("expert", {"kind": "expert", "epsilon": None, "fixed_sigma": None, "skill": None, "sweep_index": None})]
-  for e, (eps, fs) in enumerate(zip(np.asarray(epsilons, np.float64), np.asarray(fixed_sigma, np.float64))):
-    label = f"sigma={fs:g}" if math.isfinite(fs) else f"eps={eps:g}"
+  for e, (eps, fs) in enumerate(zip(eps_all, fs_all)):
     for z in range(int(num_skills)):
-      out.append((f"{label}/skill={z}", {"kind": "skill", "epsilon": float(eps) if math.isfinite(eps) else None,
-                                        "fixed_sigma": float(fs) if math.isfinite(fs) else None, "skill": z,
-                                        "sweep_index": e}))
+      out.append((f"{labels[e]}/skill={z}", {"kind": "skill", "epsilon": float(eps) if math.isfinite(eps) else None,
+                                             "fixed_sigma": float(fs) if math.isfinite(fs) else None, "skill": z,
+                                             "sweep_index": e}))
   return out
+
+
+def resolve_names(names: Sequence[str], all_names: list[tuple[str, dict]]) -> list[tuple[str, dict]]:
+  """The entries --policies names: exact names, or "eps=X/skill=Z" / "sigma=X/skill=Z" with X as any spelling of
+  the number (eps=1.0 for eps=1). UserError for an unknown, ambiguous or repeated one."""
+  by_name = dict(all_names)
+  chosen, bad = [], []
+  for n in names:
+    if n in by_name:
+      chosen.append((n, by_name[n]))
+      continue
+    hits = []
+    key, _, rest = n.partition("=")
+    value, _, skill = rest.partition("/skill=")
+    try:
+      v, z = float(value), int(skill)
+    except ValueError:
+      v = z = None
+    if key in ("eps", "sigma") and v is not None:
+      field = "epsilon" if key == "eps" else "fixed_sigma"
+      hits = [(m, e) for m, e in all_names if e["kind"] == "skill" and e["skill"] == z and e[field] is not None
+              and math.isclose(e[field], v, rel_tol=1e-6, abs_tol=1e-12)
+              and (key == "sigma" or e["fixed_sigma"] is None)]
+    if len(hits) == 1:
+      chosen.append(hits[0])
+    elif len(hits) > 1:
+      raise UserError(f"--policies {n!r} matches {', '.join(m for m, _ in hits)}: give one of these names")
+    else:
+      bad.append(n)
+  if bad:
+    raise UserError(f"--policies: {', '.join(map(repr, bad))} not in this run; it has "
+                    f"{', '.join(m for m, _ in all_names)}")
+  seen = [m for m, _ in chosen]
+  if len(set(seen)) != len(seen):
+    raise UserError(f"--policies names a policy twice: {list(names)}")
+  return chosen
 
 
 def _layers(params: Any) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -92,31 +130,40 @@ def control_of(env) -> dict | None:
   return out
 
 
-def _data_attrs(data_dir: Path | None):
-  """The offline file's attributes, without reading its rows (what `env_settings` needs)."""
-  if data_dir is None:
-    return None
-  import h5py
-  path = data_dir / "offline.hdf5"
+def load_data(data: str | None, config: dict, trained) -> tuple[Any, Path | None, str | None]:
+  """The run's D_O (for the env settings, the observation names and the check's rows): --data (a data folder, or a
+  D4RL file / Minari folder as `doi train --data` takes them), else what RUN/config.json records, when it is still
+  there. Returns (offline or None, the data folder or None, a note when the data was not found). UserError when
+  --data is not the run's dataset (other fingerprint or observation size)."""
+  from doi_jax import dataset
+  given = data is not None
+  src = data if given else config.get("data")
+  if not src:
+    return None, None, "the run records no dataset and --data was not given"
+  path = Path(src)
+  if not path.exists():
+    if given:
+      raise UserError(f"--data {data}: no such file or folder")
+    return None, None, f"the run's dataset {src} is not there any more (pass --data)"
+  folder = path if path.is_dir() and any((path / n).exists() for n in ("offline.hdf5", "offline")) else None
   try:
-    with h5py.File(path, "r") as f:
-      attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
-  except OSError as e:
-    raise UserError(f"{path}: cannot be read ({e})") from None
-  return types.SimpleNamespace(attrs=attrs)
-
-
-def _offline_observations(data_dir: Path | None, rows: int) -> np.ndarray | None:
-  if data_dir is None:
-    return None
-  import h5py
-  try:
-    with h5py.File(data_dir / "offline.hdf5", "r") as f:
-      obs = f["observations"]
-      idx = np.unique(np.linspace(0, obs.shape[0] - 1, min(rows, obs.shape[0])).astype(np.int64))
-      return np.asarray(obs[idx], np.float32)
-  except (OSError, KeyError):
-    return None
+    offline = dataset.load_offline(folder / "offline.hdf5" if folder is not None else path)
+  except UserError as e:
+    if given:
+      raise UserError(f"--data {data}: {e}") from None
+    return None, None, f"the run's dataset {src} cannot be read ({e})"
+  what = f"--data {data}" if given else f"the run's dataset {src}"
+  if offline.obs_dim != trained.obs_dim:
+    raise UserError(f"{what} has {offline.obs_dim} observation entries but the run's policies take "
+                    f"{trained.obs_dim}: not the dataset this run was trained on")
+  recorded = (config.get("dataset") or {}).get("fingerprint")
+  if recorded:
+    now = dataset.fingerprint(offline.observations, offline.actions, offline.next_observations, offline.terminals,
+                              offline.timeouts)
+    if now != recorded:
+      raise UserError(f"{what} is not the dataset this run was trained on (fingerprint {now} against the "
+                      f"run's {recorded})")
+  return offline, folder, None
 
 
 def build(run: str | Path, names: Sequence[str] | None = None, data: str | None = None) -> tuple[dict, dict]:
@@ -125,34 +172,27 @@ def build(run: str | Path, names: Sequence[str] | None = None, data: str | None 
   import jax
   from doi_jax import train
   from doi_jax.doi import networks
-  from doi_jax.evaluation.inputs import LOCOMOTION_ENV, check_run_dir, data_dir_of, env_settings, read_config
+  from doi_jax.evaluation.inputs import LOCOMOTION_ENV, check_run_dir, env_settings, read_config
 
   run = Path(run)
   if not run.is_dir():
     raise UserError(f"--run {str(run)!r}: no such folder (expected the --out folder of `doi train`)")
-  config = read_config(run) if (run / "config.json").is_file() else {}
+  check_run_dir(run)  # a run that has not finished training is refused, as by `doi eval`
+  config = read_config(run)
   trained = train.load_run(run)
   all_names = policy_names(trained.epsilons, trained.fixed_sigma, trained.num_skills)
-  by_name = dict(all_names)
-  if names:
-    unknown = [n for n in names if n not in by_name]
-    if unknown:
-      raise UserError(f"--policies: {', '.join(map(repr, unknown))} not in this run; it has "
-                      f"{', '.join(n for n, _ in all_names)}")
-    if len(set(names)) != len(names):
-      raise UserError(f"--policies names a policy twice: {list(names)}")
-    chosen = [(n, by_name[n]) for n in names]
-  else:
-    chosen = all_names
+  chosen = resolve_names(names, all_names) if names else all_names
 
-  data_dir = data_dir_of(data, config)
+  offline, data_dir, missing = load_data(data, config, trained)
+  notes = []
+  if missing:
+    notes.append(f"{missing}: the env settings are the env's defaults and the check ran on random observations")
   env_name = trained.env_name
   sim_name = LOCOMOTION_ENV.get(env_name, env_name)
   import envs
   known = env_name is not None and sim_name in envs.names()
-  settings = env_settings(_data_attrs(data_dir), data_dir, sim_name) if known else {}
+  settings = env_settings(offline, data_dir, sim_name) if known and offline is not None else {}
   control = None
-  notes = []
   if known:
     env = envs.make(sim_name, **settings)
     if env.observation_size != trained.obs_dim or env.action_size != trained.act_dim:
@@ -162,8 +202,12 @@ def build(run: str | Path, names: Sequence[str] | None = None, data: str | None 
     obs_text = None if control is None else control.pop("observation", None)
     obs_names = envs.observation_names(sim_name)
   else:
-    obs_names = obs_text = None
-    notes.append(f"env {env_name!r} is not in this project's registry: no observation names or control mapping")
+    obs_names = (offline.attrs.get("obs_names") if offline is not None else None)
+    if obs_names is not None and len(obs_names) != trained.obs_dim:
+      obs_names = None
+    obs_text = None
+    notes.append(f"env {env_name!r} is not in this project's registry: no control mapping"
+                 + ("" if obs_names is not None else " and no observation names"))
   if control is None and known:
     notes.append(f"env {sim_name!r} has no control_mapping(): the file does not say what the action drives")
 
@@ -190,7 +234,7 @@ def build(run: str | Path, names: Sequence[str] | None = None, data: str | None 
       "output": {"hidden_activation": "relu", "mean_clamp": float(networks.MEAN_CLAMP),
                  "log_std_range": [float(networks.LOG_STD_MIN), float(networks.LOG_STD_MAX)],
                  "action": "tanh(clip(mean) + exp(clip(log_std)) · noise); noise = 0: the deterministic policy"},
-      "observation": {"names": None if obs_names is None else list(obs_names), "description": obs_text,
+      "observation": {"names": None if obs_names is None else [str(n) for n in obs_names], "description": obs_text,
                       "normalisation": "(obs - obs_mean) / obs_std"},
       "env": env_name, "env_settings": {k: (list(v) if isinstance(v, tuple) else v) for k, v in settings.items()},
       "control": control,
@@ -199,11 +243,14 @@ def build(run: str | Path, names: Sequence[str] | None = None, data: str | None 
                  "dataset_fingerprint": (config.get("dataset") or {}).get("fingerprint")},
       "notes": notes,
   }
-  check_rows = _offline_observations(data_dir, CHECK_ROWS)
-  if check_rows is None or check_rows.shape[-1] != trained.obs_dim:
+  if offline is not None:
+    idx = np.unique(np.linspace(0, offline.num_rows - 1, min(CHECK_ROWS, offline.num_rows)).astype(np.int64))
+    check_rows, source = np.asarray(offline.observations[idx], np.float32), "dataset"
+  else:
     rng = np.random.default_rng(0)
     check_rows = (obs_mean + obs_std * rng.standard_normal((CHECK_ROWS, trained.obs_dim))).astype(np.float32)
-  meta["check"] = check_against_jax(arrays, meta, trained, chosen, check_rows)
+    source = "random (obs_mean + obs_std · N(0, 1))"
+  meta["check"] = {**check_against_jax(arrays, meta, trained, chosen, check_rows), "observations": source}
   return arrays, meta
 
 
@@ -248,12 +295,20 @@ def _jax_distribution(trained, entry, obs: np.ndarray) -> tuple[np.ndarray, np.n
   return np.asarray(m), np.asarray(s)
 
 
-def write(path: Path, arrays: dict, meta: dict, force: bool = False) -> Path:
-  from doi_jax.fileio import atomic_path
-  if path.exists() and not force:
-    raise UserError(f"--out {path}: exists; pass --force to replace it (or choose another --out)")
+def check_out(path: Path, force: bool) -> None:
+  """UserError for an --out that cannot be written: not .npz, a folder, or an existing file without --force."""
   if path.suffix != ".npz":
     raise UserError(f"--out {path}: the file name must end in .npz")
+  if path.is_dir():
+    raise UserError(f"--out {path}: is a folder; give a file name (e.g. {path / 'policies.npz'})")
+  if path.exists() and not force:
+    raise UserError(f"--out {path}: exists; pass --force to replace it (or choose another --out)")
+
+
+def write(path: Path, arrays: dict, meta: dict, force: bool = False) -> Path:
+  """Writes the file under a temporary name next to `path`, then renames it onto `path`."""
+  from doi_jax.fileio import atomic_path
+  check_out(path, force)
   with atomic_path(path) as tmp:
     with open(tmp, "wb") as f:
       np.savez(f, meta=np.array(json.dumps(meta, ensure_ascii=False)), **arrays)
@@ -261,17 +316,18 @@ def write(path: Path, arrays: dict, meta: dict, force: bool = False) -> Path:
 
 
 def parser() -> argparse.ArgumentParser:
-  p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
+  p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0].split(": ", 1)[1],
                               formatter_class=argparse.RawDescriptionHelpFormatter,
                               epilog="Read the file with NumPy alone: from doi_jax import deploy; "
                                      "deploy.load(FILE)[NAME](obs). `python -m doi_jax.deploy FILE` describes it.")
   p.add_argument("--run", required=True, help="the --out folder of `doi train`")
   p.add_argument("--out", help="the file to write (.npz; default RUN/export/policies.npz)")
-  p.add_argument("--policies", nargs="+", metavar="NAME",
+  p.add_argument("--policies", nargs="+", action="extend", metavar="NAME",
                  help='only these policies, e.g. expert "eps=1/skill=2" (default: all; names are listed by '
                       '`python -m doi_jax.deploy FILE` and in the error for an unknown one)')
-  p.add_argument("--data", help="the run's dataset folder, for the env settings and the check's observations "
-                                "(default: the one RUN/config.json records, if it is still there)")
+  p.add_argument("--data", help="the run's dataset (a data folder, or the D4RL file / Minari folder `doi train "
+                                "--data` was given), for the env settings, the observation names and the check's "
+                                "observations (default: the one RUN/config.json records, if it is still there)")
   p.add_argument("--force", action="store_true", help="replace an existing --out file")
   return p
 
@@ -279,14 +335,14 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
   args = parser().parse_args(sys.argv[1:] if argv is None else argv)
   out = Path(args.out) if args.out else Path(args.run) / "export" / "policies.npz"
-  if out.exists() and not args.force:  # before the minutes of loading: nothing would be written
-    raise UserError(f"--out {out}: exists; pass --force to replace it (or choose another --out)")
+  check_out(out, args.force)  # before loading the run: nothing would be written
   arrays, meta = build(args.run, args.policies, args.data)
   write(out, arrays, meta, force=args.force)
-  check = meta["check"]
-  print(f"[doi export] {out}: {len(meta['policies'])} policies ({', '.join(p['name'] for p in meta['policies'])}); "
-        f"the NumPy policies match the trained ones to {check['max_abs_action_diff']:.1e} on {check['rows']} "
-        f"observations", flush=True)
+  check, n = meta["check"], len(meta["policies"])
+  print(f"[doi export] {out}: {n} {'policy' if n == 1 else 'policies'} "
+        f"({', '.join(p['name'] for p in meta['policies'])}); the NumPy policies match the trained ones to "
+        f"{check['max_abs_action_diff']:.1e} on {check['rows']} {check['observations'].split(' ')[0]} observations",
+        flush=True)
   for n in meta["notes"]:
     print(f"[doi export] note: {n}", flush=True)
   print(f"[doi export] use: python -m doi_jax.deploy {out}", flush=True)

@@ -120,7 +120,7 @@ def test_export_refuses_bad_input_and_keeps_what_exists(tiny_run, capsys, tmp_pa
   assert cli_main(["export", "--run", str(tmp_path / "nope")]) == 2
   assert "no such folder" in capsys.readouterr().err
   assert cli_main(["export", "--run", str(run), "--out", str(tmp_path / "x.npz"), "--data", str(tmp_path)]) == 2
-  assert "no offline.hdf5" in capsys.readouterr().err
+  assert "is a folder, not an HDF5 file" in capsys.readouterr().err
   assert not (tmp_path / "x.npz").exists() and not (tmp_path / "x.txt").exists()
   assert cli_main(["export", "--run", str(run), "--out", str(out), "--force", "--policies", "expert"]) == 0
   assert deploy.load(out).names == ("expert",)
@@ -180,7 +180,7 @@ def test_control_mapping_of_the_d4rl_envs_is_gyms(name, gears):
   assert all(a["ctrlrange"] == [-1.0, 1.0] for a in c["actuators"])
   assert c["dt"] == pytest.approx({"walker2d": 0.008, "halfcheetah": 0.05, "ant": 0.05}[name])
   assert c["dt"] == pytest.approx(float(env.dt))
-  assert c["observation"].startswith("qpos[")
+  assert "qvel" in c["observation"] and "order (the names)" in c["observation"]
 
 
 def test_control_mapping_of_solo12_is_the_pd_the_env_simulates():
@@ -250,7 +250,119 @@ def test_the_files_control_loop_in_plain_mujoco_follows_the_mjx_env(solo12_expor
   wrong = sim2sim.run(str(_with_random_policy(solo12_export, tmp_path / "wrong.npz", 0.0)), "expert", 1, 0.5, 0)
   assert right["lag_physics_steps"] == 3 and wrong["lag_physics_steps"] == 0
   assert right["reset_obs_gap"] < 1e-5
-  assert right["qpos_gap_after"]["10"] < 1e-4, right["qpos_gap_after"]  # later, contacts make them part
-  assert wrong["qpos_gap_after"]["5"] > 1e-2, wrong["qpos_gap_after"]
+  assert right["qpos_gap_within"]["10"] < 1e-4, right["qpos_gap_within"]  # later, contacts make them part
+  assert wrong["qpos_gap_within"]["5"] > 1e-2, wrong["qpos_gap_within"]
   moved = right["episodes_detail"]["mujoco"][0]
   assert moved["steps"] == 25 and abs(moved["mean_vx"]) > 1e-2  # the random policy does move the robot
+
+
+def _random_policy_file(env_name: str, path: Path, scale: float = 1.0, **control_changes) -> Path:
+  """A policy file for env_name by the file format alone (a random 2-layer MLP), with the env's control entry."""
+  import envs
+  env = envs.make(env_name)
+  control = export.control_of(env)
+  control.pop("observation")
+  control.update(control_changes)
+  d, a = env.observation_size, env.action_size
+  rng = np.random.default_rng(0)
+  sizes = [d, 32, 2 * a]
+  arrays = {"obs_mean": np.zeros(d, np.float32), "obs_std": np.ones(d, np.float32)}
+  for i in range(2):
+    arrays[f"p0_w{i}"] = (scale * rng.standard_normal(sizes[i:i + 2]) / np.sqrt(sizes[i])).astype(np.float32)
+    arrays[f"p0_b{i}"] = (scale * rng.standard_normal(sizes[i + 1])).astype(np.float32)
+  meta = {"format": deploy.FORMAT, "format_version": deploy.FORMAT_VERSION, "obs_dim": d, "act_dim": a,
+          "policies": [{"name": "expert", "kind": "expert", "num_layers": 2}],
+          "output": {"mean_clamp": 7.24, "log_std_range": [-5.0, 2.0]}, "env": env_name, "env_settings": {},
+          "control": control}
+  np.savez(path, meta=np.array(json.dumps(meta)), **arrays)
+  return path
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_name", ["walker2d", "halfcheetah", "ant"])
+def test_d4rl_policy_files_in_plain_mujoco_follow_the_mjx_env(env_name, tmp_path):
+  """The D4RL robots' observation descriptions (walker2d's world-z torso height and velocity clip, the ant's zero
+  contact entries) and control entries (motor control held for dt / physics_dt steps) reproduce the MJX env."""
+  from repo_scripts import load_script
+  sim2sim = load_script("experiments/sim2sim.py")
+  right = sim2sim.run(str(_random_policy_file(env_name, tmp_path / "right.npz")), "expert", 1, 1.0, 0)
+  # within 5 control steps: ≤ 5e-5 on these three (the ant's contacts part the two simulators soonest)
+  assert right["reset_obs_gap"] < 1e-5 and right["qpos_gap_within"]["5"] < 1e-3, right["qpos_gap_within"]
+  assert right["mujoco"]["falls"] == right["mjx"]["falls"] and right["mujoco"]["steps"] == right["mjx"]["steps"]
+  dt = export.control_of(__import__("envs").make(env_name))["dt"]
+  wrong = sim2sim.run(str(_random_policy_file(env_name, tmp_path / "wrong.npz", dt=2 * dt)), "expert", 1, 1.0, 0)
+  assert wrong["qpos_gap_within"]["1"] > 1e-2, wrong["qpos_gap_within"]  # the wrong control period
+
+
+def test_policy_names_are_unique_and_accept_other_spellings():
+  names = export.policy_names(np.array([1.0, 1.0, 0.5]), np.full(3, np.nan), 2)
+  assert [n for n, _ in names] == ["expert", "eps=1#0/skill=0", "eps=1#0/skill=1", "eps=1#1/skill=0",
+                                   "eps=1#1/skill=1", "eps=0.5/skill=0", "eps=0.5/skill=1"]
+  assert export.resolve_names(["eps=0.50/skill=1"], names)[0][0] == "eps=0.5/skill=1"
+  assert export.resolve_names(["eps=1#1/skill=0"], names)[0][1]["sweep_index"] == 1
+  with pytest.raises(UserError, match="matches eps=1#0/skill=0, eps=1#1/skill=0"):
+    export.resolve_names(["eps=1/skill=0"], names)
+  with pytest.raises(UserError, match="twice"):
+    export.resolve_names(["eps=0.5/skill=1", "eps=.5/skill=1"], names)
+  sigma = export.policy_names(np.array([np.nan, 2.0]), np.array([0.5, 0.8]), 1)
+  assert [n for n, _ in sigma] == ["expert", "sigma=0.5/skill=0", "sigma=0.8/skill=0"]
+  assert export.resolve_names(["sigma=0.80/skill=0"], sigma)[0][0] == "sigma=0.8/skill=0"
+
+
+def test_export_with_the_data_elsewhere_a_wrong_dataset_or_an_unfinished_run(tiny_run, tmp_path, capsys):
+  import shutil
+  root, data, run = tiny_run
+  # --policies given twice adds up; names for the data's own entries (an env outside the registry)
+  out = tmp_path / "a.npz"
+  assert cli_main(["export", "--run", str(run), "--out", str(out), "--policies", "expert", "--policies",
+                   "eps=1.0/skill=1"]) == 0
+  assert "2 policies" in capsys.readouterr().out
+  pols = deploy.load(out)
+  assert pols.names == ("expert", "eps=1/skill=1")
+  assert pols.meta["observation"]["names"] == ["x", "y", "vx", "vy"]
+  assert pols.meta["check"]["observations"] == "dataset"
+  # the data moved: a note, the env's defaults, the check on random observations (and the file says so)
+  moved = tmp_path / "moved"
+  shutil.copytree(run, moved)
+  cfg = json.loads((moved / "config.json").read_text())
+  cfg["data"] = str(tmp_path / "gone")
+  (moved / "config.json").write_text(json.dumps(cfg))
+  assert cli_main(["export", "--run", str(moved), "--out", str(tmp_path / "b.npz")]) == 0
+  printed = capsys.readouterr().out
+  assert "is not there any more (pass --data)" in printed and "on 512 random observations" in printed
+  meta = deploy.load(tmp_path / "b.npz").meta
+  assert meta["check"]["observations"].startswith("random") and meta["notes"]
+  # the data given as a file, as `doi train --data FILE --expert FILE2` takes it
+  assert cli_main(["export", "--run", str(moved), "--out", str(tmp_path / "c.npz"), "--data",
+                   str(data / "offline.hdf5")]) == 0
+  assert "on 200 dataset observations" in capsys.readouterr().out
+  # another dataset of the same shape is refused by its fingerprint
+  other = write_synthetic(tmp_path / "other", n_episodes=10, episode_length=20, seed=1)
+  assert cli_main(["export", "--run", str(run), "--out", str(tmp_path / "d.npz"), "--data", str(other)]) == 2
+  assert "not the dataset this run was trained on" in capsys.readouterr().err
+  # a run that has not finished training (no ratios.npz) is refused, as by doi eval
+  (moved / "ratios.npz").unlink()
+  assert cli_main(["export", "--run", str(moved), "--out", str(tmp_path / "e.npz")]) == 2
+  assert "has not finished training" in capsys.readouterr().err
+  # --out a folder
+  (tmp_path / "f.npz").mkdir()
+  for target in (tmp_path, tmp_path / "f.npz"):
+    assert cli_main(["export", "--run", str(run), "--out", str(target), "--force"]) == 2
+  err = capsys.readouterr().err
+  assert "must end in .npz" in err and "is a folder" in err
+  assert not any(p.name.startswith(".") for p in tmp_path.iterdir())  # no temporary file left
+
+
+def test_deployed_policy_refuses_bad_noise_and_non_finite_observations(tiny_run, tmp_path):
+  root, data, run = tiny_run
+  out = tmp_path / "p.npz"
+  assert cli_main(["export", "--run", str(run), "--out", str(out), "--policies", "expert"]) == 0
+  p = deploy.load(out)["expert"]
+  obs = np.zeros((3, p.obs_dim), np.float32)
+  assert p(obs, noise=np.zeros((3, p.act_dim))).shape == (3, p.act_dim)
+  for noise in (np.zeros((4, 3, p.act_dim)), np.zeros(1), 0.0, np.zeros((3, p.act_dim + 1))):
+    with pytest.raises(ValueError, match="noise has shape"):
+      p(obs, noise=noise)
+  obs[1, 2] = np.nan
+  with pytest.raises(ValueError, match=r"observation entries \[2\] are not finite"):
+    p(obs)

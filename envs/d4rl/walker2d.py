@@ -60,8 +60,9 @@ class Walker2d(D4RLEnv, _brax.Walker2d):
   """brax's Walker2d on MJX with the D4RLEnv layer (fixed sizes, float32, info keys, non-finite guard)."""
 
   NAME = NAME
-  OBSERVATION = ("qpos[1:] (torso height (world z), torso pitch, 6 joint angles), then qvel (9: torso x, z and pitch "
-                 "velocity, 6 joint velocities) clipped to ±10, in gym's Walker2d-v2 order (the names)")
+  OBSERVATION = ("the torso's height (world z of the torso body, m; gym's qpos[1]), then qpos[2:] (torso pitch, 6 "
+                 "joint angles), then qvel (9: torso x, z and pitch velocity, 6 joint velocities) clipped to ±10, in "
+                 "gym's Walker2d-v2 order (the names)")
 
   def __init__(self, config: Walker2dConfig = Walker2dConfig()):
     self.config = config
