@@ -1,4 +1,4 @@
-# make test | make collect | make train | make eval   (CONFIG=default|paper; ARGS='--no-video' etc. are added to the doi command)
+# make test | make collect | make train | make eval | make export   (CONFIG=default|paper; ARGS='--no-video' etc. are added to the doi command)
 # make venv [CUDA=12] [VENV=path]   the virtual environment: requirements.lock's exact pins, then this project
 # make lock                          rewrite requirements.lock from the venv (run on Python 3.11)
 # docs/INSTALL.md says what each step installs and how long it takes.
@@ -19,7 +19,7 @@ STAMP  := $(VENV)/.installed$(if $(CUDA),-cuda$(CUDA))
 # tests/conftest.py and `doi eval` each try osmesa and egl in a separate Python and fall back to MUJOCO_GL=disabled
 # (the rendering tests skip, eval writes no videos). Set MUJOCO_GL yourself to choose; it is checked the same way.
 
-.PHONY: venv lock test collect train eval bench clean
+.PHONY: venv lock test collect train eval export bench clean
 
 venv: $(STAMP)
 
@@ -51,6 +51,9 @@ train: venv
 
 eval: venv
 	$(DOI) eval --run $(RUN) --data $(DATA) $(ARGS)
+
+export: venv
+	$(DOI) export --run $(RUN) $(ARGS)
 
 clean:
 	rm -rf $(VENV) *.egg-info
