@@ -260,7 +260,10 @@ def test_shipped_set_by_name(collection, tmp_path, monkeypatch):
     ship.ship(collection[0], "toy_set", command="x", device="cpu", dest=shipped)
   monkeypatch.setattr(collect, "SHIPPED_DIR", shipped)
   assert collect.shipped_sets() == ["toy_set"]
+  before = sorted(str(p.relative_to(shipped)) for p in shipped.rglob("*"))
   collect.collect(dataclasses.replace(CFG, domino_checkpoints="toy_set"), tmp_path / "d", progress=False)
+  # collecting reads the set and writes nothing into it (it may sit in a folder the user cannot write)
+  assert sorted(str(p.relative_to(shipped)) for p in shipped.rglob("*")) == before
   for name in collect.DATA_FILES:
     with h5py.File(collection[0] / name) as a, h5py.File(tmp_path / "d" / name) as b:
       np.testing.assert_array_equal(a["observations"][()], b["observations"][()])

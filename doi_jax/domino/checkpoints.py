@@ -11,9 +11,18 @@ import jax
 import jax.numpy as jnp
 
 
-def _manager(path: Path, keep):
+def _manager(path: Path, keep, read_only: bool = False):
+  import logging
   import orbax.checkpoint as ocp
-  return ocp.CheckpointManager(path.absolute(), options=ocp.CheckpointManagerOptions(max_to_keep=keep, create=True))
+  if not read_only:
+    return ocp.CheckpointManager(path.absolute(), options=ocp.CheckpointManagerOptions(max_to_keep=keep, create=True))
+  absl = logging.getLogger("absl")  # read_only makes orbax log warnings that mean nothing here
+  level = absl.level
+  absl.setLevel(max(level, logging.ERROR))
+  try:
+    return ocp.CheckpointManager(path.absolute(), options=ocp.CheckpointManagerOptions(read_only=True, create=False))
+  finally:
+    absl.setLevel(level)
 
 
 def policy_tree(state: TrainState):
@@ -32,11 +41,13 @@ class Checkpoints:
   training/resume_portable/<iteration> (the learners without the env state — small enough to move
   between machines; resuming from it restarts the envs from fresh resets)."""
 
-  def __init__(self, root: Path):
+  def __init__(self, root: Path, read_only: bool = False):
+    """read_only: only policies/ is opened, and nothing is created or changed (e.g. the checkpoints shipped in the
+    package, which may sit in a folder the user cannot write)."""
     self.root = Path(root)
-    self.policies = _manager(self.root / "policies", None)
-    self.resume = _manager(self.root / "resume", 1)
-    self.portable = _manager(self.root / "resume_portable", 1)
+    self.policies = _manager(self.root / "policies", None, read_only)
+    self.resume = None if read_only else _manager(self.root / "resume", 1)
+    self.portable = None if read_only else _manager(self.root / "resume_portable", 1)
 
   def save_policy(self, state: TrainState, step: int):
     import orbax.checkpoint as ocp
@@ -88,6 +99,6 @@ class Checkpoints:
     return self.policies.restore(step, args=ocp.args.StandardRestore(abstract_tree))
 
   def close(self):
-    self.policies.close()
-    self.resume.close()
-    self.portable.close()
+    for m in (self.policies, self.resume, self.portable):
+      if m is not None:
+        m.close()

@@ -404,7 +404,9 @@ def load_policies(trainer: Trainer, out_dir, steps) -> list:
   """The saved (actor params, normaliser) of each checkpoint iteration in `steps`."""
   key = jax.random.PRNGKey(0)
   abstract = jax.eval_shape(trainer.init_policy, key)
-  ckpts = Checkpoints(Path(out_dir))
+  if not (Path(out_dir) / "policies").is_dir():
+    raise UserError(f"{out_dir}/policies: missing; delete {out_dir} (or use --force) to retrain")
+  ckpts = Checkpoints(Path(out_dir), read_only=True)
   try:
     missing = [s for s in steps if s not in ckpts.policies.all_steps()]
     if missing:
