@@ -11,6 +11,9 @@ or MuJoCo; it can also be copied there on its own (`doi_jax/deploy.py` has no ot
     a = act(obs, noise=rng.standard_normal(act.act_dim))   # a sample of the stochastic policy
     policies.meta["control"]               # what to do with the action on this env (see below)
 
+    ctrl = deploy.JointTargetController(policies, "eps=1/skill=2")   # Solo12: sensor readings -> joint targets
+    target = ctrl(lin_vel=v, ang_vel=w, gravity=g, joint_pos=q, joint_vel=dq)
+
     python -m doi_jax.deploy FILE          # what a file holds: policies, observation layout, control
 
 The file (`.npz`, a zip of `.npy` arrays, written by `doi export`; read with `allow_pickle=False`):
@@ -120,6 +123,84 @@ class PolicySet(Mapping[str, Policy]):
 
   def __repr__(self) -> str:
     return f"PolicySet({str(self.path)!r}, {len(self)} policies, env {self.meta.get('env')!r})"
+
+
+class JointTargetController:
+  """The robot's side of a policy whose actions are joint position targets (Solo12): builds the observation from
+  sensor readings in the file's layout, keeps the previous action and the command, and returns the joint targets
+  (default_pose + action_scale · action, clipped to each actuator's ctrlrange) for the PD loop.
+
+      ctrl = deploy.JointTargetController(deploy.load(FILE), "eps=1/skill=2")
+      ctrl.reset()                                   # at the start of an episode: previous action 0
+      target = ctrl(lin_vel=v_base, ang_vel=w_base, gravity=g_base, joint_pos=q, joint_vel=dq)
+
+  The readings are those of the file's observation description (base-frame velocities, the gravity direction in
+  the base frame, absolute joint angles in joint_order; the controller subtracts default_pose). `command` is the
+  velocity command the observation carries (default: the data's, `env_settings.fixed_command`); it can be changed
+  between calls. The actuator lag of the robot is the robot's own: the controller does not add one.
+  """
+
+  READINGS = ("lin_vel", "ang_vel", "gravity", "joint_pos", "joint_vel")
+
+  def __init__(self, policies: PolicySet, name: str, command=None, noise_rng=None):
+    m = policies.meta
+    c = m.get("control") or {}
+    if "default_pose" not in c or "action_scale" not in c:
+      raise PolicyFileError(f"{policies.path}: its control entry maps actions to "
+                            f"{'nothing stated' if not c else 'something other than joint targets'}; "
+                            "JointTargetController needs default_pose and action_scale (a Solo12 file)")
+    self.policy = policies[name]
+    names = list((m.get("observation") or {}).get("names") or [])
+    if len(names) != self.policy.obs_dim:
+      raise PolicyFileError(f"{policies.path}: `meta.observation.names` has {len(names)} names for "
+                            f"{self.policy.obs_dim} observation entries")
+    self.slices: dict[str, np.ndarray] = {}
+    for group in self.READINGS + ("last_action", "command"):
+      idx = [i for i, n in enumerate(names) if n.rsplit("_", 1)[0] == group]
+      if not idx:
+        raise PolicyFileError(f"{policies.path}: no `{group}_*` entries in the observation names")
+      self.slices[group] = np.asarray(idx)
+    self.default_pose = np.asarray(c["default_pose"], np.float32)
+    self.scale = np.float32(c["action_scale"])
+    acts = c.get("actuators") or []
+    ranges = [a.get("ctrlrange") for a in acts]
+    if len(ranges) == len(self.default_pose) and all(r is not None for r in ranges):
+      self.lo, self.hi = (np.asarray([r[k] for r in ranges], np.float32) for k in (0, 1))
+    else:
+      self.lo = self.hi = None
+    default_cmd = (m.get("env_settings") or {}).get("fixed_command", [0.0] * len(self.slices["command"]))
+    self.command = np.asarray(default_cmd if command is None else command, np.float32)
+    self.noise_rng = noise_rng
+    self.dt = c.get("dt")
+    self.reset()
+
+  def reset(self) -> None:
+    self.last_action = np.zeros(self.policy.act_dim, np.float32)
+
+  def observation(self, **readings) -> np.ndarray:
+    missing = [k for k in self.READINGS if k not in readings]
+    if missing or set(readings) - set(self.READINGS):
+      raise TypeError(f"give exactly the readings {', '.join(self.READINGS)} (missing {missing})")
+    obs = np.zeros(self.policy.obs_dim, np.float32)
+    values = {**{k: np.asarray(v, np.float32) for k, v in readings.items()}, "last_action": self.last_action,
+              "command": self.command}
+    for group, idx in self.slices.items():
+      if values[group].shape != idx.shape:
+        raise ValueError(f"{group} has shape {values[group].shape}; expected ({idx.size},)")
+    values["joint_pos"] = values["joint_pos"] - self.default_pose
+    for group, idx in self.slices.items():
+      obs[idx] = values[group]
+    return obs
+
+  def __call__(self, **readings) -> np.ndarray:
+    """The joint targets for these readings (and the policy's action, kept as the next observation's previous
+    action). With `noise_rng` (a numpy Generator) the action is a sample, else deterministic."""
+    obs = self.observation(**readings)
+    noise = None if self.noise_rng is None else self.noise_rng.standard_normal(self.policy.act_dim)
+    action = self.policy(obs, noise=None if noise is None else noise.astype(np.float32))
+    self.last_action = action.astype(np.float32)
+    target = self.default_pose + self.scale * action
+    return target if self.lo is None else np.clip(target, self.lo, self.hi)
 
 
 def load(path: str | os.PathLike) -> PolicySet:

@@ -6,8 +6,9 @@ A robot runs the policy file without this project's simulator: it computes the o
 calls the NumPy policy, and turns the action into actuator commands, as the file's `control` entry says. This
 script does that in MuJoCo's C simulator (`mujoco.mj_step`, no JAX, no MJX), computing the observation from
 `MjData` by the file's `observation` description:
-- Solo12: the joint target default_pose + action_scale · action, held back by the file's lag (`lag_s`, in physics
-  steps), sent to the model's position actuators every physics step;
+- Solo12: `doi_jax.deploy.JointTargetController`, the robot's side (sensor readings → observation → policy →
+  joint targets default_pose + action_scale · action), then, as the robot's plant, the file's actuator lag
+  (`lag_s`, in physics steps) before the model's position actuators, every physics step;
 - walker2d, halfcheetah, ant: the action as the actuators' control, held for dt / physics_dt physics steps.
 Beside it, the same policy acts in this project's MJX env (`doi eval`'s simulator) from the same start states
 (Solo12's domain randomisation and observation noise off in both). It prints and writes, for both: mean forward
@@ -45,13 +46,12 @@ def rotate_inverse(quat: np.ndarray, v: np.ndarray) -> np.ndarray:
   return v - w * t + np.cross(xyz, t)
 
 
-def observe(qpos: np.ndarray, qvel: np.ndarray, last_action: np.ndarray, command: np.ndarray,
-            default_pose: np.ndarray) -> np.ndarray:
-  """The 48 observation entries, in the file's order, from the floating base's qpos/qvel (MuJoCo's free joint:
-  world-frame linear velocity, base-frame angular velocity)."""
+def solo12_readings(qpos: np.ndarray, qvel: np.ndarray) -> dict:
+  """What a Solo12's state estimator and encoders give, from MuJoCo's floating base (free joint: world-frame linear
+  velocity, base-frame angular velocity) and joints, as the file's observation description names them."""
   quat = qpos[3:7]
-  return np.concatenate([rotate_inverse(quat, qvel[0:3]), qvel[3:6], rotate_inverse(quat, np.array([0.0, 0.0, -1.0])),
-                         qpos[7:] - default_pose, qvel[6:], last_action, command]).astype(np.float32)
+  return {"lin_vel": rotate_inverse(quat, qvel[0:3]), "ang_vel": qvel[3:6],
+          "gravity": rotate_inverse(quat, np.array([0.0, 0.0, -1.0])), "joint_pos": qpos[7:], "joint_vel": qvel[6:]}
 
 
 def observe_d4rl(env: str, qpos: np.ndarray, qvel: np.ndarray, torso_z: float) -> np.ndarray:
@@ -66,12 +66,15 @@ def observe_d4rl(env: str, qpos: np.ndarray, qvel: np.ndarray, torso_z: float) -
 
 
 class MujocoLoop:
-  """The policy file's control loop on a `mujoco.MjModel`: observation → action → actuators → mj_step.
+  """The policy file's control loop on a `mujoco.MjModel`, one control step per `step()`.
 
-  Solo12: lagged joint targets for the position actuators; the D4RL robots: the action as the motors' control."""
+  Solo12: `deploy.JointTargetController` (the robot's side: sensor readings → observation → policy → joint
+  targets) and, as the robot's plant, the file's actuator lag before the model's position actuators. The D4RL
+  robots: the observation by the file's description, the action as the motors' control."""
 
-  def __init__(self, mj_model, meta: dict):
+  def __init__(self, mj_model, policies: deploy.PolicySet, name: str):
     import mujoco
+    meta = policies.meta
     self.mujoco, self.m, self.env = mujoco, mj_model, meta["env"]
     c = meta["control"]
     self.solo12 = "default_pose" in c
@@ -79,19 +82,21 @@ class MujocoLoop:
     if abs(mj_model.opt.timestep - c["physics_dt"]) > 1e-9:
       raise ValueError(f"the model steps {mj_model.opt.timestep} s but the file says physics_dt {c['physics_dt']}")
     if self.solo12:
+      self.controller = deploy.JointTargetController(policies, name)
       self.default_pose = np.asarray(c["default_pose"], np.float64)
-      self.scale = float(c["action_scale"])
       self.lag = int(round(c["lag_s"] / c["physics_dt"]))
-      self.command = np.asarray(meta["env_settings"].get("fixed_command", (1.0, 0.0, 0.0)), np.float32)
+      self.command = self.controller.command
     else:
+      self.policy = policies[name]
       self.lag, self.command = 0, None
 
-  def reset(self, qpos0: np.ndarray, qvel0: np.ndarray):
+  def reset(self, qpos0: np.ndarray, qvel0: np.ndarray) -> np.ndarray:
+    """Starts an episode at (qpos0, qvel0); returns the first observation."""
     d = self.mujoco.MjData(self.m)
     d.qpos[:], d.qvel[:] = qpos0, qvel0
     if self.solo12:
       d.ctrl[:] = self.default_pose
-      self.last_action = np.zeros(len(self.default_pose), np.float32)
+      self.controller.reset()
       self.pending = [self.default_pose.copy() for _ in range(max(self.lag, 1))]  # targets not yet applied
     self.mujoco.mj_forward(self.m, d)
     self.d = d
@@ -99,12 +104,15 @@ class MujocoLoop:
 
   def observation(self) -> np.ndarray:
     if self.solo12:
-      return observe(self.d.qpos, self.d.qvel, self.last_action, self.command, self.default_pose)
+      return self.controller.observation(**solo12_readings(self.d.qpos, self.d.qvel))
     return observe_d4rl(self.env, self.d.qpos, self.d.qvel, float(self.d.xpos[1, 2]))  # body 1: the torso
 
-  def step(self, action: np.ndarray) -> np.ndarray:
-    action = np.asarray(action, np.float64)
-    target = self.default_pose + self.scale * action if self.solo12 else action
+  def step(self) -> None:
+    """One control step: the policy acts on the current state, then the physics steps."""
+    if self.solo12:
+      target = self.controller(**solo12_readings(self.d.qpos, self.d.qvel)).astype(np.float64)
+    else:
+      target = np.asarray(self.policy(self.observation()), np.float64)
     for _ in range(self.substeps):
       if self.lag > 0:
         applied = self.pending.pop(0)
@@ -113,13 +121,10 @@ class MujocoLoop:
         applied = target
       self.d.ctrl[:] = applied
       self.mujoco.mj_step(self.m, self.d)
-    if self.solo12:
-      self.last_action = action.astype(np.float32)
-    return self.observation()
 
   def forward_velocity(self) -> float:
     """Solo12: the base's x velocity in its own frame (the observation's first entry); else the torso's world x."""
-    return float(self.observation()[0]) if self.solo12 else float(self.d.qvel[0])
+    return float(solo12_readings(self.d.qpos, self.d.qvel)["lin_vel"][0]) if self.solo12 else float(self.d.qvel[0])
 
 
 def terminated(loop: MujocoLoop, config, fall_geoms: set[int] | None, floor: int | None) -> bool:
@@ -172,7 +177,7 @@ def run(policy_file: str, name: str, episodes: int, seconds: float, seed: int) -
     floor = fall_geoms = None
   config = getattr(env, "config", None)
   steps = int(round(seconds / meta["control"]["dt"]))
-  loop = MujocoLoop(env.mj_model, meta)
+  loop = MujocoLoop(env.mj_model, pols, name)
 
   reset, step = jax.jit(env.reset), jax.jit(env.step)
   out = {"mujoco": [], "mjx": [], "apart": []}
@@ -189,7 +194,7 @@ def run(policy_file: str, name: str, episodes: int, seconds: float, seed: int) -
         fell_j = bool(state.done) and not bool(state.info["truncation"])
         vx_j.append(float(state.info["projection"][0]) if loop.solo12 else float(state.pipeline_state.qvel[0]))
       if not fell_c:
-        obs_c = loop.step(policy(obs_c))
+        loop.step()
         vx_c.append(loop.forward_velocity())
         fell_c = terminated(loop, config, fall_geoms, floor)
       if t < 25 and not (fell_c or fell_j):  # the gap after control step t + 1

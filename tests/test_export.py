@@ -366,3 +366,41 @@ def test_deployed_policy_refuses_bad_noise_and_non_finite_observations(tiny_run,
   obs[1, 2] = np.nan
   with pytest.raises(ValueError, match=r"observation entries \[2\] are not finite"):
     p(obs)
+
+
+def test_joint_target_controller_builds_the_envs_observation_and_targets(solo12_export, tmp_path):
+  """The robot's side of a Solo12 file: from sensor readings (here the MJX env's state) the controller builds the
+  env's own observation, previous action and command included, and returns the joint targets the env applies."""
+  import jax
+  import envs
+  from repo_scripts import load_script
+  sim2sim = load_script("experiments/sim2sim.py")
+  path = _with_random_policy(solo12_export, tmp_path / "r.npz", 0.015)
+  pols = deploy.load(path)
+  ctrl = deploy.JointTargetController(pols, "expert")
+  env = envs.make("solo12_locomotion", randomize=False, obs_noise=0.0, fixed_command=(1.0, 0.0, 0.0))
+  state = env.reset(jax.random.PRNGKey(0))
+  step = jax.jit(env.step)
+  for _ in range(3):
+    ps = state.pipeline_state
+    readings = sim2sim.solo12_readings(np.asarray(ps.qpos, np.float64), np.asarray(ps.qvel, np.float64))
+    np.testing.assert_allclose(ctrl.observation(**readings), np.asarray(state.obs), atol=1e-5)
+    target = ctrl(**readings)
+    action = pols["expert"](np.asarray(state.obs))
+    np.testing.assert_allclose(ctrl.last_action, action, atol=1e-6)
+    c = pols.meta["control"]
+    lo = np.array([a["ctrlrange"][0] for a in c["actuators"]])
+    hi = np.array([a["ctrlrange"][1] for a in c["actuators"]])
+    np.testing.assert_allclose(target, np.clip(np.asarray(c["default_pose"]) + c["action_scale"] * action, lo, hi),
+                               atol=1e-6)
+    state = step(state, action)
+  assert np.any(np.abs(ctrl.last_action) > 0.1)  # the previous action was carried, not zero
+  ctrl.reset()
+  assert not ctrl.last_action.any()
+  with pytest.raises(TypeError, match="give exactly the readings"):
+    ctrl(lin_vel=np.zeros(3))
+  with pytest.raises(ValueError, match=r"joint_pos has shape \(11,\)"):
+    ctrl(**{**readings, "joint_pos": np.zeros(11)})
+  walker = deploy.load(_random_policy_file("walker2d", tmp_path / "w.npz"))
+  with pytest.raises(deploy.PolicyFileError, match="something other than joint targets"):
+    deploy.JointTargetController(walker, "expert")
