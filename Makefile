@@ -19,7 +19,7 @@ STAMP  := $(VENV)/.installed$(if $(CUDA),-cuda$(CUDA))
 # tests/conftest.py and `doi eval` each try osmesa and egl in a separate Python and fall back to MUJOCO_GL=disabled
 # (the rendering tests skip, eval writes no videos). Set MUJOCO_GL yourself to choose; it is checked the same way.
 
-.PHONY: venv lock test collect train eval export bench clean
+.PHONY: venv lock test collect train eval export clean
 
 venv: $(STAMP)
 
@@ -53,7 +53,7 @@ eval: venv
 	$(DOI) eval --run $(RUN) --data $(DATA) $(ARGS)
 
 export: venv
-	$(DOI) export --run $(RUN) $(ARGS)
+	$(DOI) export --run $(RUN) --data $(DATA) $(ARGS)
 
 clean:
 	rm -rf $(VENV) *.egg-info

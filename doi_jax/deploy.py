@@ -12,7 +12,7 @@ or MuJoCo; it can also be copied there on its own (`doi_jax/deploy.py` has no ot
     policies.meta["control"]               # what to do with the action on this env (see below)
 
     ctrl = deploy.JointTargetController(policies, "eps=1/skill=2")   # Solo12: sensor readings -> joint targets
-    target = ctrl(lin_vel=v, ang_vel=w, gravity=g, joint_pos=q, joint_vel=dq)
+    target = ctrl(lin_vel=v, ang_vel=w, gravity=g, joint_angles=q, joint_vel=dq)
 
     python -m doi_jax.deploy FILE          # what a file holds: policies, observation layout, control
 
@@ -132,69 +132,110 @@ class JointTargetController:
 
       ctrl = deploy.JointTargetController(deploy.load(FILE), "eps=1/skill=2")
       ctrl.reset()                                   # at the start of an episode: previous action 0
-      target = ctrl(lin_vel=v_base, ang_vel=w_base, gravity=g_base, joint_pos=q, joint_vel=dq)
+      target = ctrl(lin_vel=v_base, ang_vel=w_base, gravity=g_base, joint_angles=q, joint_vel=dq)
 
-  The readings are those of the file's observation description (base-frame velocities, the gravity direction in
-  the base frame, absolute joint angles in joint_order; the controller subtracts default_pose). `command` is the
-  velocity command the observation carries (default: the data's, `env_settings.fixed_command`); it can be changed
-  between calls. The actuator lag of the robot is the robot's own: the controller does not add one.
+  Readings: the base's linear (m/s) and angular (rad/s) velocity in the base frame, the unit vector of gravity in
+  the base frame (norm 1, not m/s²), the absolute joint angles (rad; the controller subtracts default_pose, which
+  the observation's joint_pos entries are relative to) and joint velocities, both in the file's joint_order.
+
+  The command: the velocity command the observation carries, the data's (`env_settings.fixed_command`) unless
+  given. Policies trained on data with one fixed command (as `doi collect` makes them) have never seen another
+  one and do not follow it: a command other than the data's is refused unless `allow_other_command=True`
+  (`set_command` changes it between calls, with the same check). The robot's actuator lag is the robot's own:
+  the controller adds none. `noise_rng` (a numpy Generator): sampled actions instead of deterministic ones.
   """
 
-  READINGS = ("lin_vel", "ang_vel", "gravity", "joint_pos", "joint_vel")
+  READINGS = ("lin_vel", "ang_vel", "gravity", "joint_angles", "joint_vel")
+  _GROUP = {"joint_angles": "joint_pos"}  # reading -> its observation entries
 
-  def __init__(self, policies: PolicySet, name: str, command=None, noise_rng=None):
+  def __init__(self, policies: PolicySet, name: str, command=None, noise_rng=None,
+               allow_other_command: bool = False):
     m = policies.meta
     c = m.get("control") or {}
+    where = str(policies.path)
     if "default_pose" not in c or "action_scale" not in c:
-      raise PolicyFileError(f"{policies.path}: its control entry maps actions to "
+      raise PolicyFileError(f"{where}: its control entry maps actions to "
                             f"{'nothing stated' if not c else 'something other than joint targets'}; "
                             "JointTargetController needs default_pose and action_scale (a Solo12 file)")
     self.policy = policies[name]
     names = list((m.get("observation") or {}).get("names") or [])
     if len(names) != self.policy.obs_dim:
-      raise PolicyFileError(f"{policies.path}: `meta.observation.names` has {len(names)} names for "
+      raise PolicyFileError(f"{where}: `meta.observation.names` has {len(names)} names for "
                             f"{self.policy.obs_dim} observation entries")
     self.slices: dict[str, np.ndarray] = {}
-    for group in self.READINGS + ("last_action", "command"):
+    for group in ("lin_vel", "ang_vel", "gravity", "joint_pos", "joint_vel", "last_action", "command"):
       idx = [i for i, n in enumerate(names) if n.rsplit("_", 1)[0] == group]
       if not idx:
-        raise PolicyFileError(f"{policies.path}: no `{group}_*` entries in the observation names")
+        raise PolicyFileError(f"{where}: no `{group}_*` entries in the observation names")
       self.slices[group] = np.asarray(idx)
     self.default_pose = np.asarray(c["default_pose"], np.float32)
+    if self.default_pose.shape != (self.policy.act_dim,) or self.slices["joint_pos"].size != self.policy.act_dim:
+      raise PolicyFileError(f"{where}: default_pose has {self.default_pose.size} entries and the observation "
+                            f"{self.slices['joint_pos'].size} joint_pos entries for {self.policy.act_dim} actions")
     self.scale = np.float32(c["action_scale"])
-    acts = c.get("actuators") or []
-    ranges = [a.get("ctrlrange") for a in acts]
-    if len(ranges) == len(self.default_pose) and all(r is not None for r in ranges):
+    ranges = [a.get("ctrlrange") for a in c.get("actuators") or []]
+    if len(ranges) == self.policy.act_dim and all(r is not None for r in ranges):
       self.lo, self.hi = (np.asarray([r[k] for r in ranges], np.float32) for k in (0, 1))
     else:
       self.lo = self.hi = None
-    default_cmd = (m.get("env_settings") or {}).get("fixed_command", [0.0] * len(self.slices["command"]))
-    self.command = np.asarray(default_cmd if command is None else command, np.float32)
+    trained = (m.get("env_settings") or {}).get("fixed_command")
+    self.trained_command = None if trained is None else np.asarray(trained, np.float32)
+    self.allow_other_command = bool(allow_other_command)
+    if noise_rng is not None and not isinstance(noise_rng, np.random.Generator):
+      raise TypeError(f"noise_rng must be a numpy Generator (np.random.default_rng(seed)), not "
+                      f"{type(noise_rng).__name__}")
     self.noise_rng = noise_rng
     self.dt = c.get("dt")
+    self.set_command(self.trained_command if command is None else command)
     self.reset()
+
+  def set_command(self, command) -> None:
+    """The velocity command of the next observations (see the class docstring)."""
+    if command is None:
+      raise ValueError("the file records no command of its data (`env_settings.fixed_command`; export with the "
+                       "dataset at hand, `doi export --data`): give `command=`")
+    cmd = np.asarray(command, np.float32)
+    if cmd.shape != self.slices["command"].shape or not np.all(np.isfinite(cmd)):
+      raise ValueError(f"command must be {self.slices['command'].size} finite numbers, got {command!r}")
+    if (self.trained_command is not None and not self.allow_other_command
+        and not np.allclose(cmd, self.trained_command, atol=1e-6)):
+      raise ValueError(f"command {cmd.tolist()}: the policies were trained on data with the command "
+                       f"{self.trained_command.tolist()} only and do not follow another one; pass "
+                       "allow_other_command=True to try")
+    self.command = cmd
 
   def reset(self) -> None:
     self.last_action = np.zeros(self.policy.act_dim, np.float32)
 
   def observation(self, **readings) -> np.ndarray:
+    unknown = sorted(set(readings) - set(self.READINGS))
     missing = [k for k in self.READINGS if k not in readings]
-    if missing or set(readings) - set(self.READINGS):
-      raise TypeError(f"give exactly the readings {', '.join(self.READINGS)} (missing {missing})")
-    obs = np.zeros(self.policy.obs_dim, np.float32)
-    values = {**{k: np.asarray(v, np.float32) for k, v in readings.items()}, "last_action": self.last_action,
-              "command": self.command}
-    for group, idx in self.slices.items():
-      if values[group].shape != idx.shape:
-        raise ValueError(f"{group} has shape {values[group].shape}; expected ({idx.size},)")
+    if unknown or missing:
+      raise TypeError(f"give exactly the readings {', '.join(self.READINGS)}"
+                      + (f"; unknown: {', '.join(unknown)}" if unknown else "")
+                      + (f"; missing: {', '.join(missing)}" if missing else ""))
+    values = {}
+    for k in self.READINGS:
+      v = np.asarray(readings[k], np.float32)
+      size = self.slices[self._GROUP.get(k, k)].size
+      if v.shape != (size,):
+        raise ValueError(f"{k} has shape {v.shape}; expected ({size},)")
+      if not np.all(np.isfinite(v)):
+        raise ValueError(f"{k}{np.flatnonzero(~np.isfinite(v)).tolist()} is not finite")
+      values[self._GROUP.get(k, k)] = v
+    norm = float(np.linalg.norm(values["gravity"]))
+    if not 0.9 < norm < 1.1:
+      raise ValueError(f"gravity has norm {norm:.3g}: give the unit vector of gravity in the base frame, not m/s²")
     values["joint_pos"] = values["joint_pos"] - self.default_pose
+    values["last_action"], values["command"] = self.last_action, self.command
+    obs = np.zeros(self.policy.obs_dim, np.float32)
     for group, idx in self.slices.items():
       obs[idx] = values[group]
     return obs
 
   def __call__(self, **readings) -> np.ndarray:
     """The joint targets for these readings (and the policy's action, kept as the next observation's previous
-    action). With `noise_rng` (a numpy Generator) the action is a sample, else deterministic."""
+    action)."""
     obs = self.observation(**readings)
     noise = None if self.noise_rng is None else self.noise_rng.standard_normal(self.policy.act_dim)
     action = self.policy(obs, noise=None if noise is None else noise.astype(np.float32))

@@ -51,7 +51,8 @@ def solo12_readings(qpos: np.ndarray, qvel: np.ndarray) -> dict:
   velocity, base-frame angular velocity) and joints, as the file's observation description names them."""
   quat = qpos[3:7]
   return {"lin_vel": rotate_inverse(quat, qvel[0:3]), "ang_vel": qvel[3:6],
-          "gravity": rotate_inverse(quat, np.array([0.0, 0.0, -1.0])), "joint_pos": qpos[7:], "joint_vel": qvel[6:]}
+          "gravity": rotate_inverse(quat, np.array([0.0, 0.0, -1.0])), "joint_angles": qpos[7:],
+          "joint_vel": qvel[6:]}
 
 
 def observe_d4rl(env: str, qpos: np.ndarray, qvel: np.ndarray, torso_z: float) -> np.ndarray:
@@ -167,6 +168,9 @@ def run(policy_file: str, name: str, episodes: int, seconds: float, seed: int) -
                      f"(env {meta.get('env')!r})")
   policy = pols[name]
   settings = {k: v for k, v in meta["env_settings"].items() if k != "randomize"}
+  if meta["env"] in SOLO12 and "fixed_command" not in settings:
+    raise SystemExit(f"{policy_file}: records no command of its data (exported without the dataset); export again "
+                     "with `doi export --data DIR`")
   if meta["env"] in SOLO12:
     from envs.solo12 import constants as C
     env = envs.make("solo12_locomotion", **{**settings, "randomize": False, "obs_noise": 0.0})

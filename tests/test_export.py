@@ -399,8 +399,23 @@ def test_joint_target_controller_builds_the_envs_observation_and_targets(solo12_
   assert not ctrl.last_action.any()
   with pytest.raises(TypeError, match="give exactly the readings"):
     ctrl(lin_vel=np.zeros(3))
-  with pytest.raises(ValueError, match=r"joint_pos has shape \(11,\)"):
-    ctrl(**{**readings, "joint_pos": np.zeros(11)})
+  with pytest.raises(ValueError, match=r"joint_angles has shape \(11,\)"):
+    ctrl(**{**readings, "joint_angles": np.zeros(11)})
+  with pytest.raises(TypeError, match="unknown: joint_pos"):
+    ctrl(**{**readings, "joint_pos": readings["joint_angles"]})
+  with pytest.raises(ValueError, match="not m/s²"):
+    ctrl(**{**readings, "gravity": 9.81 * np.asarray(readings["gravity"])})
+  with pytest.raises(ValueError, match=r"joint_vel\[3\] is not finite"):
+    ctrl(**{**readings, "joint_vel": np.where(np.arange(12) == 3, np.nan, 0.0)})
+  # the data had one command: another is refused unless asked for
+  with pytest.raises(ValueError, match="trained on data with the command"):
+    ctrl.set_command([0.5, 0.0, 0.0])
+  with pytest.raises(ValueError, match="must be 3 finite numbers"):
+    deploy.JointTargetController(pols, "expert", command=[1.0, 0.0])
+  with pytest.raises(TypeError, match="numpy Generator"):
+    deploy.JointTargetController(pols, "expert", noise_rng=0)
+  other = deploy.JointTargetController(pols, "expert", command=[0.5, 0.0, 0.0], allow_other_command=True)
+  assert other.observation(**readings)[45:].tolist() == [0.5, 0.0, 0.0]
   walker = deploy.load(_random_policy_file("walker2d", tmp_path / "w.npz"))
   with pytest.raises(deploy.PolicyFileError, match="something other than joint targets"):
     deploy.JointTargetController(walker, "expert")
