@@ -158,8 +158,8 @@ def load_data(data: str | None, config: dict, trained) -> tuple[Any, Path | None
                     f"{trained.obs_dim}: not the dataset this run was trained on")
   recorded = (config.get("dataset") or {}).get("fingerprint")
   if recorded:
-    now = dataset.fingerprint(offline.observations, offline.actions, offline.next_observations, offline.terminals,
-                              offline.timeouts)
+    from doi_jax.train import _dataset_summary  # the fingerprint `doi train` records
+    now = _dataset_summary(offline)["fingerprint"]
     if now != recorded:
       raise UserError(f"{what} is not the dataset this run was trained on (fingerprint {now} against the "
                       f"run's {recorded})")
@@ -186,7 +186,7 @@ def build(run: str | Path, names: Sequence[str] | None = None, data: str | None 
   offline, data_dir, missing = load_data(data, config, trained)
   notes = []
   if missing:
-    notes.append(f"{missing}: the env settings are the env's defaults and the check ran on random observations")
+    notes.append(f"{missing}: the file records no env settings and the check ran on random observations")
   env_name = trained.env_name
   sim_name = LOCOMOTION_ENV.get(env_name, env_name)
   import envs
@@ -256,43 +256,29 @@ def build(run: str | Path, names: Sequence[str] | None = None, data: str | None 
 
 def check_against_jax(arrays: dict, meta: dict, trained, chosen, obs: np.ndarray) -> dict:
   """The largest |action difference| between each policy of the file and the trained JAX policy on `obs`
-  (deterministic, and sampled with the same standard-normal noise); UserError above CHECK_TOL."""
+  (deterministic, and sampled: the JAX policy with a key, the file's with the standard-normal draws that key gives,
+  `networks.tanh_gaussian_sample`); UserError above CHECK_TOL."""
+  import jax
   import jax.numpy as jnp
-  rng = np.random.default_rng(1)
-  noise = rng.standard_normal((obs.shape[0], trained.act_dim)).astype(np.float32)
+  key = jax.random.PRNGKey(1)
+  noise = np.asarray(jax.random.normal(key, (obs.shape[0], trained.act_dim), jnp.float32))
+  x = jnp.asarray(obs)
   worst = 0.0
   for k, (name, entry) in enumerate(chosen):
     layers = [(arrays[f"p{k}_w{i}"], arrays[f"p{k}_b{i}"]) for i in range(meta["policies"][k]["num_layers"])]
     p = deploy.Policy(name, layers, arrays["obs_mean"], arrays["obs_std"], trained.act_dim,
                       meta["output"]["mean_clamp"], meta["output"]["log_std_range"])
     if entry["kind"] == "expert":
-      ref = np.asarray(trained.expert_apply(jnp.asarray(obs)))
+      act = lambda k_=None: trained.expert_apply(x, k_)
     else:
-      ref = np.asarray(trained.policy_apply(jnp.asarray(obs), entry["sweep_index"], entry["skill"]))
-    # the sampled action: the JAX policy's own mean and log-std with the same noise
-    dist = _jax_distribution(trained, entry, obs)
-    ref_s = np.tanh(dist[0] + np.exp(dist[1]) * noise)
-    diff = max(float(np.max(np.abs(p(obs) - ref))), float(np.max(np.abs(p(obs, noise) - ref_s))))
+      act = lambda k_=None, e=entry: trained.policy_apply(x, e["sweep_index"], e["skill"], k_)
+    diff = max(float(np.max(np.abs(p(obs) - np.asarray(act())))),
+               float(np.max(np.abs(p(obs, noise) - np.asarray(act(key))))))
     worst = max(worst, diff)
     if not diff <= CHECK_TOL:
       raise UserError(f"exported policy {name!r} differs from the trained one by {diff:.3g} (tolerance "
                       f"{CHECK_TOL:g}) on {obs.shape[0]} observations: nothing written; please report this")
   return {"rows": int(obs.shape[0]), "max_abs_action_diff": worst, "tolerance": CHECK_TOL}
-
-
-def _jax_distribution(trained, entry, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-  import jax
-  import jax.numpy as jnp
-  from doi_jax.doi.inference import policy_network
-  net = policy_network(trained.act_dim, trained.config.policy_hidden)
-  x = (jnp.asarray(obs) - trained.obs_mean) / trained.obs_std
-  if entry["kind"] == "expert":
-    params, onehot = trained.params["expert"].policy.params, jnp.ones((obs.shape[0], 1), x.dtype)
-  else:
-    params = jax.tree.map(lambda v: v[entry["sweep_index"]], trained.params["doi"].policy.params)
-    onehot = jax.nn.one_hot(jnp.full((obs.shape[0],), entry["skill"]), trained.num_skills, dtype=x.dtype)
-  m, s = net.apply(params, x, onehot)
-  return np.asarray(m), np.asarray(s)
 
 
 def check_out(path: Path, force: bool) -> None:

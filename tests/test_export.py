@@ -321,7 +321,7 @@ def test_export_with_the_data_elsewhere_a_wrong_dataset_or_an_unfinished_run(tin
   assert pols.names == ("expert", "eps=1/skill=1")
   assert pols.meta["observation"]["names"] == ["x", "y", "vx", "vy"]
   assert pols.meta["check"]["observations"] == "dataset"
-  # the data moved: a note, the env's defaults, the check on random observations (and the file says so)
+  # the data moved: a note, no env settings, the check on random observations (and the file says so)
   moved = tmp_path / "moved"
   shutil.copytree(run, moved)
   cfg = json.loads((moved / "config.json").read_text())
