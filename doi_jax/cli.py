@@ -1,4 +1,4 @@
-"""The `doi` command line: `doi collect`, `doi train`, `doi eval`, `doi convert`, `doi export`.
+"""The `doi` command line: `doi collect`, `doi train`, `doi eval`, `doi convert`, `doi export`, `doi dads`.
 
 Each sub-command lives in its own module with a `main(argv) -> int`; this file only
 dispatches, so `doi --help` is instant and does not import JAX.
@@ -18,9 +18,10 @@ COMMANDS = {
     "eval": ("doi_jax.evaluate", "evaluate a trained run in simulation; write eval.json, figures, videos, report.md"),
     "convert": ("doi_jax.external_data", "convert a D4RL HDF5 file or Minari dataset folder into a data folder"),
     "export": ("doi_jax.export", "write a run's policies to one NumPy file for a robot (read by doi_jax.deploy)"),
+    "dads": ("doi_jax.dads.cli", "online skill discovery (off-DADS: train | eval | plan), and MPC over the skills"),
 }
 
-USAGE = """usage: doi {collect,train,eval,convert,export} [options]
+USAGE = """usage: doi {collect,train,eval,convert,export,dads} [options]
 
 Diverse Offline Imitation in JAX.
 
@@ -31,6 +32,7 @@ commands:
 Typical:  doi collect --config default --out data/default
           doi train --data data/default --config default --out runs/default --epsilon 0 1 2 4
           doi eval --run runs/default
+          doi dads train --out runs/dads && doi dads plan --run runs/dads
 Python:   from doi_jax import collect, fit, load_run, make_inference_fn   (see `help(doi_jax)`)
 """
 
@@ -61,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"doi: error: unknown command {cmd!r}; choose from {', '.join(COMMANDS)}", file=sys.stderr)
     return 2
   try:
-    if cmd in ("collect", "export") and not any(a in ("-h", "--help") for a in rest):
+    if cmd in ("collect", "export", "dads") and not any(a in ("-h", "--help") for a in rest):
       import_mjx_quietly()  # `doi eval` does it once it has chosen MuJoCo's OpenGL backend
     module = importlib.import_module(COMMANDS[cmd][0])
     return int(module.main(rest) or 0)
@@ -69,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"doi {cmd}: error: {e}", file=sys.stderr)
     return 2
   except KeyboardInterrupt:
-    if cmd in ("collect", "train"):
+    if cmd in ("collect", "train") or (cmd == "dads" and rest[:1] == ["train"]):
       print(f"doi {cmd}: interrupted; run the same command again to resume", file=sys.stderr)
     else:
       print(f"doi {cmd}: interrupted; nothing half-written was left in place of its output", file=sys.stderr)

@@ -43,6 +43,15 @@ def write_json(path: str | os.PathLike, obj: Any) -> None:
     tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=_json_default) + "\n")
 
 
+def read_json(path: str | os.PathLike) -> Any:
+  """The JSON in `path`; UserError naming the file when it is not valid JSON."""
+  from doi_jax.errors import UserError
+  try:
+    return json.loads(Path(path).read_text())
+  except json.JSONDecodeError as e:
+    raise UserError(f"{path}: not valid JSON ({e.msg} at line {e.lineno})") from None
+
+
 def _json_default(x: Any) -> Any:
   if hasattr(x, "tolist"):
     return x.tolist()

@@ -10,7 +10,7 @@
     envs.config_fields(name)              the override names `make` accepts (None: not known in advance)
     envs.register(name, factory, ...)     adds an env, from your own code too (see `register`)
 
-Built in: solo12_locomotion, solo12_obstacle (envs.solo12), walker2d, halfcheetah, ant (envs.d4rl). Unknown names,
+Built in: solo12_locomotion, solo12_obstacle (envs.solo12), walker2d, halfcheetah, ant (envs.d4rl), point2d (envs.point). Unknown names,
 unknown config fields and bad values raise `doi_jax.errors.UserError` naming the env and the field. Importing this
 package is cheap: every built-in factory and lookup imports its env module (MuJoCo, MJX, JAX) only when called.
 """
@@ -309,3 +309,18 @@ for _name, _what in (("walker2d", "D4RL / gym Walker2d-v2 (17-d observation)"),
            description=_what)
 
 del _name, _what
+
+
+# --- a point mass (envs.point): skill discovery in seconds -------------------------------------------------------------
+def _make_point(**overrides: Any):
+  from envs import point
+  return point.make(**overrides)
+
+
+def _point_fields() -> tuple[str, ...]:
+  from envs.point import PointConfig
+  return tuple(f.name for f in dataclasses.fields(PointConfig))
+
+
+register("point2d", _make_point, projection=(0, 1), obs_names=("x", "y"), fields=_point_fields,
+         description="a point mass in a walled square (no task reward): `doi dads` in seconds")

@@ -17,6 +17,7 @@ resampled per skill, `metrics.bootstrap_ci95`):
   halfcheetah   torso height, info base_height (m)        base_height                 base_height_std
   ant           torso planar velocity, info qvel[0:2]     direction_of_travel         heading_spread_deg
                 (world frame, m/s)
+  point2d       velocity, info qvel (m/step)             direction_of_travel         heading_spread_deg
 
 Why these: walker2d and halfcheetah are planar and all their skills run along x, so what differs is the gait, and the
 torso height shows the posture of a gait (an upright vs a crouched or hopping walker; a cheetah on its front legs,
@@ -87,6 +88,8 @@ BEHAVIOUR: dict[str, Behaviour] = {
     "halfcheetah": Behaviour(quantity="torso height", **_HEIGHT),
     "ant": Behaviour(quantity="torso planar velocity", unit="m/s", kind="direction", info_key="qvel", index=(0, 1),
                      per_skill="direction_of_travel", across="heading_spread_deg"),
+    "point2d": Behaviour(quantity="velocity", unit="m/step", kind="direction", info_key="qvel", index=(0, 1),
+                         per_skill="direction_of_travel", across="heading_spread_deg"),
 }
 
 

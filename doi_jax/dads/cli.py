@@ -1,0 +1,234 @@
+"""`doi dads`: online skill discovery with skill dynamics (off-DADS), and planning over the learnt skills.
+
+  doi dads train --out DIR [--config default|ant|smoke] [--env NAME] [any DadsConfig field]
+      trains (or resumes) into DIR, then evaluates the skills (eval.json, skills.png)
+  doi dads eval --run DIR [--episodes N] [--skills K]
+      eval.json and skills.png again (other rollouts)
+  doi dads plan --run DIR [--goal X Y [X Y ...]] [any PlanConfig field]
+      MPC over the skills toward each goal, beside a prior skill per replanning: plan.json, plan.png
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+import sys
+from pathlib import Path
+from typing import Annotated, Literal, Tuple
+
+import numpy as np
+import tyro
+
+from doi_jax import configs
+from doi_jax.dads.config import NAMED, DadsConfig, PlanConfig
+from doi_jax.errors import UserError
+
+PROG = "doi dads"
+OUTPUTS = ("config.json", "metrics.jsonl", "tb", "checkpoints", "policy", "done.json", "eval.json", "skills.png",
+           "plan.json", "plan.png")
+"""Everything `doi dads` writes into a run folder (what --force deletes, and nothing else)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainCommand:
+  """Train skills online with off-DADS (`--config NAME` picks the defaults of the fields below)."""
+
+  out: Annotated[str | None, tyro.conf.arg(metavar="DIR", help_behavior_hint="(required)")] = None
+  """Run folder: config.json, metrics.jsonl, tb/, checkpoints/, policy/, done.json, eval.json, skills.png. An
+  unfinished run of the same config resumes."""
+  config: Literal[tuple(NAMED)] = "default"  # type: ignore[valid-type]
+  """Named config (`default`: point2d on 2 CPU cores; `ant`: the papers' Ant x-y set-up on a GPU; `smoke`: tests)."""
+  force: bool = False
+  """Delete this command's earlier outputs in DIR and start over."""
+  progress: bool = True
+  """Show a progress bar (`--no-progress`: none)."""
+  episodes: int = 4
+  """Episodes per skill of the evaluation at the end."""
+  cfg: Annotated[DadsConfig, tyro.conf.arg(name="")] = NAMED["default"]
+  """Off-DADS hyper-parameters."""
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalCommand:
+  """Roll out a finished run's skills: eval.json (spread, displacement, skill-dynamics error) and skills.png."""
+
+  run: Annotated[str | None, tyro.conf.arg(metavar="DIR", help_behavior_hint="(required)")] = None
+  """A finished `doi dads train` folder."""
+  episodes: int = 4
+  """Episodes per skill (from different reset states)."""
+  skills: int = 8
+  """Skills evaluated: for 2-D skills this many directions on the unit circle plus z = 0, else prior draws."""
+  horizon: int = 10
+  """Steps over which the skill dynamics' open-loop prediction is scored."""
+  seed: int = 0
+  """Rollout seed."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PlanCommand:
+  """Reach goals in the skill space by MPC over a finished run's skills (no training on the task)."""
+
+  run: Annotated[str | None, tyro.conf.arg(metavar="DIR", help_behavior_hint="(required)")] = None
+  """A finished `doi dads train` folder."""
+  goal: Tuple[float, ...] = ()
+  """Goal coordinates in the skill space, one goal after another (`--goal 3 0 0 3`: two 2-D goals). None given:
+  `goals` goals evenly on a circle of radius `goal_distance` around the start."""
+  cfg: Annotated[PlanConfig, tyro.conf.arg(name="")] = PlanConfig()
+  """Planner hyper-parameters."""
+
+
+def _required(value, option: str, what: str):
+  if not value:
+    raise UserError(f"{option} is required ({what})")
+  return value
+
+
+def _parse(cls, argv, description):
+  return tyro.cli(cls, args=list(argv), prog=PROG, description=description)
+
+
+def clear_outputs(out: Path) -> None:
+  """Deletes what `doi dads` writes in `out` (OUTPUTS), nothing else."""
+  for name in OUTPUTS:
+    p = out / name
+    if p.is_dir() and not p.is_symlink():
+      shutil.rmtree(p)
+    elif p.exists() or p.is_symlink():
+      p.unlink()
+
+
+def evaluate_run(run: Path, episodes: int = 4, count: int = 8, horizon: int = 10, seed: int = 0, skills=None) -> dict:
+  """eval.json and skills.png of a finished run; returns eval.json's record."""
+  from doi_jax.dads import evaluate, trainer
+  from doi_jax.fileio import write_json
+  from doi_jax.runs import with_provenance
+
+  if episodes < 1 or count < 1 or horizon < 1:
+    raise UserError(f"--episodes, --skills and --horizon must be >= 1 (got {episodes}, {count}, {horizon})")
+  skills = skills if skills is not None else trainer.load(run)
+  if horizon >= skills.cfg.episode_length:
+    raise UserError(f"--horizon {horizon} must be shorter than an episode ({skills.cfg.episode_length} steps)")
+  zs = evaluate.skill_grid(skills.cfg.skill_dim, count, seed)
+  ro = evaluate.rollouts(skills, zs, episodes, seed)
+  summary = evaluate.summarise(skills, zs, ro, horizon)
+  record = with_provenance({"run": str(run), "env": skills.cfg.env, "episodes_per_skill": episodes, "seed": seed,
+                            "skill_space_qpos": list(skills.cfg.skill_space), **summary})
+  write_json(run / "eval.json", record)
+  evaluate.plot(ro, zs, run / "skills.png", title=f"{skills.cfg.env}: skills (deterministic), {episodes} ep. each")
+  return record
+
+
+def _print_eval(rec: dict, run: Path) -> None:
+  pe = rec["prediction_error"]
+  print(f"{PROG}: skills of {run}: final positions {rec['spread']:.2f} apart on average (random actions: "
+        f"{rec['spread_random_actions']:.2f}); displacement {rec['displacement']:.2f} (random actions "
+        f"{rec['displacement_random_actions']:.2f}); skill dynamics explains {100 * pe['explained']:.0f} % of the "
+        f"motion over {pe['horizon']} steps → {run / 'eval.json'}, {run / 'skills.png'}")
+
+
+def train_main(argv) -> int:
+  try:
+    cmd = configs.parse_command(TrainCommand, NAMED, argv, prog=f"{PROG} train",
+                                description=TrainCommand.__doc__)
+  except SystemExit as e:
+    return int(e.code or 0)
+  out = Path(_required(cmd.out, "--out DIR", "the run folder"))
+  if cmd.episodes < 1:
+    raise UserError(f"--episodes must be >= 1 (got {cmd.episodes})")
+  from doi_jax.dads import trainer
+  if out.exists() and not out.is_dir():
+    raise UserError(f"--out {out}: not a folder")
+  trainer.validate(cmd.cfg)
+  if cmd.force:
+    clear_outputs(out)
+  done = trainer.train(cmd.cfg, out, progress=cmd.progress)
+  print(f"{PROG}: trained {done['iterations']} iterations ({done['env_steps']:,} env steps) in "
+        f"{done['train_s']:.0f} s → {out}")
+  _print_eval(evaluate_run(out, episodes=cmd.episodes), out)
+  return 0
+
+
+def eval_main(argv) -> int:
+  try:
+    cmd = _parse(EvalCommand, argv, EvalCommand.__doc__)
+  except SystemExit as e:
+    return int(e.code or 0)
+  run = Path(_required(cmd.run, "--run DIR", "a finished `doi dads train` folder"))
+  _print_eval(evaluate_run(run, cmd.episodes, cmd.skills, cmd.horizon, cmd.seed), run)
+  return 0
+
+
+def goals_of(cmd: PlanCommand, size: int) -> np.ndarray:
+  """The goals [G, S] of a plan command."""
+  if cmd.goal:
+    if len(cmd.goal) % size:
+      raise UserError(f"--goal: {len(cmd.goal)} numbers do not make whole goals of the skill space's {size} "
+                      "coordinates (give them one goal after another)")
+    g = np.asarray(cmd.goal, np.float32).reshape(-1, size)
+    if not np.all(np.isfinite(g)):
+      raise UserError("--goal: coordinates must be finite numbers")
+    return g
+  if cmd.cfg.goals < 1 or not cmd.cfg.goal_distance > 0:
+    raise UserError(f"--goals must be >= 1 and --goal-distance > 0 (got {cmd.cfg.goals}, {cmd.cfg.goal_distance})")
+  a = np.linspace(0, 2 * np.pi, cmd.cfg.goals, endpoint=False)
+  ring = np.zeros((cmd.cfg.goals, size), np.float32)
+  ring[:, 0] = cmd.cfg.goal_distance * np.cos(a)
+  if size > 1:
+    ring[:, 1] = cmd.cfg.goal_distance * np.sin(a)
+  return ring
+
+
+def plan_run(run: Path, pcfg: PlanConfig, goals: np.ndarray, skills=None) -> dict:
+  """plan.json and plan.png of a finished run; returns plan.json's record."""
+  from doi_jax.dads import evaluate, planner, trainer
+  from doi_jax.fileio import write_json
+  from doi_jax.runs import with_provenance
+
+  skills = skills if skills is not None else trainer.load(run)
+  if pcfg.success_radius <= 0:
+    raise UserError(f"--success-radius must be > 0 (got {pcfg.success_radius})")
+  planner.validate(pcfg, skills.cfg.episode_length)
+  # goals are relative to the start: the env's reset positions are near the skill space's origin
+  res = planner.run(skills, pcfg, goals)
+
+  def stats(r):
+    d = np.asarray(r["final_distance"])
+    return {"final_distance": float(d.mean()), "min_distance": float(np.mean(r["min_distance"])),
+            "success_rate": float(np.mean(d < pcfg.success_radius)), "per_goal_final_distance": d.tolist()}
+
+  record = with_provenance({"run": str(run), "env": skills.cfg.env, "plan": configs.to_dict(pcfg),
+                            "goals": goals.tolist(), "planned": stats(res["planned"]),
+                            "prior_skills": stats(res["prior_skills"])})
+  write_json(run / "plan.json", record)
+  evaluate.plot_plans(res, goals, run / "plan.png", pcfg.success_radius)
+  return record
+
+
+def plan_main(argv) -> int:
+  try:
+    cmd = _parse(PlanCommand, argv, PlanCommand.__doc__)
+  except SystemExit as e:
+    return int(e.code or 0)
+  run = Path(_required(cmd.run, "--run DIR", "a finished `doi dads train` folder"))
+  from doi_jax.dads import trainer
+  skills = trainer.load(run)
+  goals = goals_of(cmd, len(skills.cfg.skill_space))
+  rec = plan_run(run, cmd.cfg, goals, skills=skills)
+  p, b = rec["planned"], rec["prior_skills"]
+  print(f"{PROG}: {len(goals)} goals: planned episodes end {p['final_distance']:.2f} from the goal "
+        f"({100 * p['success_rate']:.0f} % within {cmd.cfg.success_radius}); a prior skill per replanning ends "
+        f"{b['final_distance']:.2f} away ({100 * b['success_rate']:.0f} %) → {run / 'plan.json'}, {run / 'plan.png'}")
+  return 0
+
+
+SUBCOMMANDS = {"train": train_main, "eval": eval_main, "plan": plan_main}
+
+
+def main(argv: list[str] | None = None) -> int:
+  argv = sys.argv[1:] if argv is None else list(argv)
+  if not argv or argv[0] in ("-h", "--help"):
+    print(__doc__.strip())
+    return 0
+  if argv[0] not in SUBCOMMANDS:
+    raise UserError(f"unknown sub-command {argv[0]!r} of `doi dads`; choose from {', '.join(SUBCOMMANDS)}")
+  return SUBCOMMANDS[argv[0]](argv[1:])

@@ -1,0 +1,80 @@
+"""A point mass in a walled square: the cheapest env of the project, for skill discovery (`doi dads`) on a CPU.
+
+The state is the position (x, y); an action in [-1, 1]² moves it by `step_size · action`, and the walls at ±`bound`
+stop it. There is no task reward (0 every step): the env exists so that unsupervised skill discovery and planning
+over skills can be trained and checked in seconds, the way DADS's own point-mass env serves its authors. It follows
+the project's env conventions (`done` 1 on time-out, `info["truncation"]`, `info["steps"]`, `info["qpos"]`, `info["qvel"]` = the step's displacement), so the
+trainers treat it like the MJX robots.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from brax.envs.base import Env, State
+
+from doi_jax.errors import UserError
+
+
+@dataclasses.dataclass(frozen=True)
+class PointConfig:
+  episode_length: int = 100
+  """Steps per episode (a time-out ends it)."""
+  step_size: float = 0.1
+  """Displacement per step at |action| = 1 (m)."""
+  bound: float = 5.0
+  """Walls at x, y = ±bound (m)."""
+  init_noise: float = 0.1
+  """Start positions are uniform in [-init_noise, init_noise]² (m)."""
+
+
+class PointMass(Env):
+  """obs = qpos = (x, y) [2]; action [2] in [-1, 1]; reward 0."""
+
+  def __init__(self, config: PointConfig = PointConfig()):
+    if config.episode_length < 1:
+      raise UserError(f"env 'point2d': episode_length must be >= 1 (got {config.episode_length})")
+    if not config.bound > 0 or not config.step_size > 0 or config.init_noise < 0:
+      raise UserError("env 'point2d': bound and step_size must be > 0 and init_noise >= 0 "
+                      f"(got {config.bound}, {config.step_size}, {config.init_noise})")
+    self.config = config
+    self.dt = 1.0
+
+  @property
+  def observation_size(self) -> int:
+    return 2
+
+  @property
+  def action_size(self) -> int:
+    return 2
+
+  @property
+  def backend(self) -> str:
+    return "jax"
+
+  def _state(self, pos, vel, steps, done, truncation) -> State:
+    info = {"qpos": pos, "qvel": vel, "steps": steps, "truncation": truncation,
+            "base_height": jnp.zeros(()), "projection": pos, "phi": pos}
+    return State(pipeline_state=None, obs=pos, reward=jnp.zeros(()), done=done, metrics={}, info=info)
+
+  def reset(self, rng: jax.Array) -> State:
+    c = self.config
+    pos = jax.random.uniform(rng, (2,), minval=-c.init_noise, maxval=c.init_noise)
+    return self._state(pos, jnp.zeros_like(pos), jnp.zeros((), jnp.int32), jnp.zeros(()), jnp.zeros(()))
+
+  def step(self, state: State, action: jax.Array) -> State:
+    c = self.config
+    pos = jnp.clip(state.obs + c.step_size * jnp.clip(action, -1.0, 1.0), -c.bound, c.bound)
+    steps = state.info["steps"] + 1
+    timeout = (steps >= c.episode_length).astype(jnp.float32)
+    return self._state(pos, (pos - state.obs) / self.dt, steps, timeout, timeout)
+
+
+def make(**overrides) -> PointMass:
+  fields = {f.name for f in dataclasses.fields(PointConfig)}
+  unknown = sorted(set(overrides) - fields)
+  if unknown:
+    raise UserError(f"env 'point2d': unknown config field(s) {', '.join(unknown)}; accepted: {', '.join(sorted(fields))}")
+  return PointMass(PointConfig(**overrides))
