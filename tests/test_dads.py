@@ -1,0 +1,230 @@
+"""off-DADS (`doi dads`): the skill dynamics' density and reward, the importance weights, SAC's target, the trainer
+(jit = no jit, resume = uninterrupted), and the claim of the method on the point mass: trained skills spread and are
+predictable enough that MPC over them reaches goals, where untrained skills or skills trained without the intrinsic
+reward do not."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import chex
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from doi_jax import cli
+from doi_jax.dads import config, losses, networks, planner, trainer
+from doi_jax.errors import UserError
+
+
+class _Fixed(nn.Module):
+  """A skill dynamics of chosen behaviour: component means = scale · skill (a one-component mixture)."""
+  scale: float
+
+  @nn.compact
+  def __call__(self, s, skill):
+    self.param("unused", nn.initializers.zeros, (1,))
+    return jnp.zeros(s.shape[:-1] + (1,)), (self.scale * skill)[..., None, :]
+
+
+def _norm(size, mean=0.0, std=1.0):
+  n = losses.init_dynamics_norm(size)
+  delta = n.delta.replace(mean=jnp.full((size,), mean), std=jnp.full((size,), std))
+  return n.replace(delta=delta)
+
+
+def test_skill_dynamics_density_is_the_mixture_of_unit_gaussians_in_normalised_units():
+  rng = np.random.default_rng(0)
+  model = networks.SkillDynamics((8,), 3, 2)
+  params = model.init(jax.random.PRNGKey(0), jnp.zeros((1, 2)), jnp.zeros((1, 2)))
+  norm = _norm(2, mean=0.3, std=2.0)
+  s, z, s_next = (jnp.asarray(rng.normal(size=(5, 2)), jnp.float32) for _ in range(3))
+  got = np.asarray(losses.dynamics_log_prob(model, params, norm, s, z, s_next))
+  logits, means = (np.asarray(x, np.float64) for x in model.apply(params, s, z))  # norm.s is the identity
+  y = (np.asarray(s_next - s) - 0.3) / 2.0
+  w = np.exp(logits) / np.exp(logits).sum(-1, keepdims=True)
+  dens = (w * np.exp(-0.5 * ((y[:, None] - means) ** 2).sum(-1)) / (2 * np.pi)).sum(-1) / 4.0  # 1/σ² Jacobian
+  np.testing.assert_allclose(got, np.log(dens), rtol=1e-5, atol=1e-5)
+
+
+def test_intrinsic_reward_is_log_L_plus_1_for_distinct_skills_and_0_for_indistinguishable_ones():
+  L, B = 7, 6
+  prior = trainer.draw_skills(jax.random.PRNGKey(1), (L,), 2)
+  z = trainer.draw_skills(jax.random.PRNGKey(2), (B,), 2)
+  s = jnp.zeros((B, 2))
+  norm = _norm(2)
+  sharp = _Fixed(scale=60.0)   # every skill predicts its own Δs far from every other skill's
+  p = sharp.init(jax.random.PRNGKey(0), s, z)
+  r = losses.intrinsic_reward(sharp, p, norm, s, z, s + 60.0 * z, prior)
+  np.testing.assert_allclose(np.asarray(r), math.log(L + 1), atol=1e-4)
+  blind = _Fixed(scale=0.0)    # the dynamics ignores the skill
+  r0 = losses.intrinsic_reward(blind, p, norm, s, z, s + 0.5, prior)
+  np.testing.assert_allclose(np.asarray(r0), 0.0, atol=1e-6)
+  # in between, the reward is the log-ratio of eq. 6 computed directly
+  mid = _Fixed(scale=1.0)
+  r1 = np.asarray(losses.intrinsic_reward(mid, p, norm, s, z, s + z, prior))
+  lq = lambda zz: -0.5 * np.sum((np.asarray(z) - zz) ** 2, -1)
+  denom = np.log((np.exp(lq(np.asarray(z))) + sum(np.exp(lq(np.asarray(pz))) for pz in prior)) / (L + 1))
+  np.testing.assert_allclose(r1, lq(np.asarray(z)) - denom, rtol=1e-5, atol=1e-5)
+
+
+def test_importance_weights_are_clipped_normalised_and_off_when_clip_is_one():
+  now = jnp.log(jnp.asarray([1.0, 2.0, 100.0, 0.001]))
+  w = np.asarray(losses.importance_weights(now, jnp.zeros(4), clip=10.0))
+  raw = np.asarray([1.0, 2.0, 10.0, 0.1])
+  np.testing.assert_allclose(w, raw / raw.mean(), rtol=1e-6)
+  np.testing.assert_array_equal(np.asarray(losses.importance_weights(now, jnp.zeros(4), clip=1.0)), np.ones(4))
+  assert float(losses.effective_sample_size(jnp.ones(8))) == pytest.approx(1.0)
+  assert float(losses.effective_sample_size(jnp.asarray([1.0] + [0.0] * 7))) == pytest.approx(1 / 8)
+
+
+def test_sac_target_does_not_bootstrap_from_terminal_transitions():
+  actor, critic = networks.Actor((8,), 2), networks.TwinCritic((8,))
+  obs, z, a = jnp.ones((4, 3)), jnp.zeros((4, 2)), jnp.zeros((4, 2))
+  pa = actor.init(jax.random.PRNGKey(0), obs, z)
+  pc = critic.init(jax.random.PRNGKey(1), obs, z, a)
+  other = critic.init(jax.random.PRNGKey(2), obs, z, a)
+  batch = dict(obs=obs, next_obs=2 * obs, skill=z, action=a, reward=jnp.arange(4.0), terminal=jnp.ones(4))
+  key = jax.random.PRNGKey(3)
+  l1, _ = losses.critic_loss(pc, pc, pa, actor, critic, batch, 0.1, 0.99, key)
+  l2, _ = losses.critic_loss(pc, other, pa, actor, critic, batch, 0.1, 0.99, key)
+  assert float(l1) == pytest.approx(float(l2))                # terminal: the target critic does not matter
+  q = np.asarray(critic.apply(pc, obs, z, a))
+  assert float(l1) == pytest.approx(0.5 * np.mean(((q - np.arange(4.0)) ** 2).sum(0)), rel=1e-5)
+  l3, _ = losses.critic_loss(pc, other, pa, actor, critic, dict(batch, terminal=jnp.zeros(4)), 0.1, 0.99, key)
+  assert float(l3) != pytest.approx(float(l1))                # not terminal: it does
+
+
+def test_an_iteration_is_the_same_under_jit_and_without_and_fills_the_buffer():
+  cfg = config.NAMED["smoke"]
+  tr = trainer.Trainer(trainer.make_env(cfg), cfg)
+  state = tr.init(jax.random.PRNGKey(0))
+  state = state.replace(iteration=jnp.asarray(cfg.warmup_iterations, jnp.int32))  # past the warm-up: everything runs
+  jitted, m_jit = jax.jit(tr.iteration)(state)
+  with jax.disable_jit():
+    plain, m_plain = tr.iteration(state)
+  chex.assert_trees_all_close(jitted, plain, atol=1e-4, rtol=1e-4)
+  assert all(np.isfinite(float(v)) for v in m_jit.values())
+  n = cfg.num_envs * cfg.steps_per_iteration
+  assert int(tr.buffer.size(jitted.buffer)) == n
+  chex.assert_shape(jitted.env.skill, (cfg.num_envs, cfg.skill_dim))
+  assert np.all(np.abs(np.asarray(jitted.env.skill)) <= 1.0)
+
+
+def test_warmup_iterations_only_collect():
+  cfg = config.NAMED["smoke"]
+  tr = trainer.Trainer(trainer.make_env(cfg), cfg)
+  state = tr.init(jax.random.PRNGKey(0))
+  new, m = jax.jit(tr.iteration)(state)
+  chex.assert_trees_all_equal(new.actor.params, state.actor.params)
+  chex.assert_trees_all_equal(new.dynamics.params, state.dynamics.params)
+  assert np.isnan(float(m["critic_loss"])) and int(new.iteration) == 1
+
+
+def _params(run):
+  return jax.device_get(trainer.load(run).params)
+
+
+def test_a_resumed_run_ends_as_an_uninterrupted_one_and_a_changed_config_is_refused(tmp_path):
+  cfg = config.NAMED["smoke"]
+  trainer.train(cfg, tmp_path / "a", progress=False)
+  with pytest.raises(KeyboardInterrupt):
+    trainer.train(cfg, tmp_path / "b", progress=False, stop_after=2)
+  assert not (tmp_path / "b" / "done.json").exists()
+  trainer.train(cfg, tmp_path / "b", progress=False)
+  chex.assert_trees_all_equal(_params(tmp_path / "a"), _params(tmp_path / "b"))
+  logs = [[json.loads(x)["iteration"] for x in open(tmp_path / r / "metrics.jsonl")] for r in "ab"]
+  assert logs[0] == logs[1]
+  import dataclasses
+  with pytest.raises(UserError, match="seed: 0 in .* 1 now"):
+    trainer.train(dataclasses.replace(cfg, seed=1), tmp_path / "b", progress=False)
+
+
+def test_bad_input_is_refused_with_the_option_named(tmp_path, capsys):
+  import dataclasses
+  cfg = config.NAMED["smoke"]
+  with pytest.raises(UserError, match="dads.skill_space index 5 is out of range: env 'point2d' has 2"):
+    trainer.Trainer(trainer.make_env(cfg), dataclasses.replace(cfg, skill_space=(0, 5)))
+  with pytest.raises(UserError, match="dads.buffer_size=10 is smaller than one iteration"):
+    trainer.validate(dataclasses.replace(cfg, buffer_size=10))
+  assert cli.main(["dads", "train", "--config", "smoke"]) == 2
+  assert "--out DIR is required" in capsys.readouterr().err
+  assert cli.main(["dads", "fly"]) == 2
+  assert "unknown sub-command 'fly'" in capsys.readouterr().err
+  assert cli.main(["dads", "plan", "--run", str(tmp_path)]) == 2
+  assert "no config.json" in capsys.readouterr().err
+  (tmp_path / "file").write_text("x")
+  assert cli.main(["dads", "train", "--config", "smoke", "--out", str(tmp_path / "file")]) == 2
+  assert "not a folder" in capsys.readouterr().err and (tmp_path / "file").read_text() == "x"
+
+
+@pytest.fixture(scope="module")
+def point_runs(tmp_path_factory):
+  """The point mass, 60 iterations (≈ 30 s): with the intrinsic reward, and the same without it (reward_scale 0)."""
+  root = tmp_path_factory.mktemp("dads")
+  common = ["--num-iterations", "60", "--hidden-sizes", "64", "64", "--dynamics-hidden", "64", "64",
+            "--checkpoint-every", "60", "--no-progress"]
+  runs = {}
+  for name, extra in (("dads", []), ("no_reward", ["--reward-scale", "0"])):
+    assert cli.main(["dads", "train", "--out", str(root / name), *common, *extra]) == 0
+    assert cli.main(["dads", "plan", "--run", str(root / name)]) == 0
+    runs[name] = root / name
+  return runs
+
+
+@pytest.mark.slow
+def test_trained_skills_spread_are_predictable_and_mpc_over_them_reaches_goals(point_runs):
+  ev = json.loads((point_runs["dads"] / "eval.json").read_text())
+  plan = json.loads((point_runs["dads"] / "plan.json").read_text())
+  assert ev["spread"] > 4 * ev["spread_random_actions"]
+  assert ev["prediction_error"]["explained"] > 0.2
+  assert plan["planned"]["final_distance"] < 1.5                      # the goals are 3 m away
+  assert plan["planned"]["final_distance"] < 0.4 * plan["prior_skills"]["final_distance"]
+  for f in ("skills.png", "plan.png"):
+    assert (point_runs["dads"] / f).stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_without_the_intrinsic_reward_the_skills_do_not_reach_goals(point_runs):
+  """The negative control: the same training with reward_scale 0 (SAC on entropy alone) gives skills that MPC cannot
+  steer, so the goal-reaching above comes from the reward of DADS eq. 6."""
+  plan = json.loads((point_runs["no_reward"] / "plan.json").read_text())
+  good = json.loads((point_runs["dads"] / "plan.json").read_text())
+  assert plan["planned"]["final_distance"] > 2 * good["planned"]["final_distance"]
+
+
+def test_planner_scores_sequences_by_the_chained_prediction():
+  """With a skill dynamics of known behaviour (Δs = scale · z), the planner's predicted return and its choice of
+  skill are the analytic ones."""
+  cfg = config.NAMED["smoke"]
+
+  class Known:
+    def __init__(self):
+      self.cfg = cfg
+
+    def predict(self, s, z):
+      return s + 0.1 * z
+
+  goal = jnp.asarray([1.0, 0.0])
+  plans = jnp.asarray([[[1.0, 0.0]], [[-1.0, 0.0]], [[0.0, 0.0]]])
+  ret = np.asarray(planner.predicted_return(Known(), jnp.zeros(2), plans, goal, 5))
+  steps = np.arange(1, 6)
+  np.testing.assert_allclose(ret, [-np.sum(1 - 0.1 * steps), -np.sum(1 + 0.1 * steps), -5.0], rtol=1e-5)
+  mean, _ = planner.refine(Known(), config.PlanConfig(candidates=64, refine_steps=5, primitive_steps=5),
+                           jnp.zeros(2), goal, jnp.zeros((1, 2)), jax.random.PRNGKey(0))
+  assert float(mean[0, 0]) > 0.5 and abs(float(mean[0, 1])) < 0.3    # toward the goal
+
+
+@pytest.mark.slow
+def test_one_iteration_on_an_mjx_robot_with_a_one_dimensional_skill_space():
+  """halfcheetah: skills on the x coordinate (qpos 0), 3-D skills (the prior-draw evaluation grid)."""
+  import dataclasses
+  cfg = dataclasses.replace(config.NAMED["smoke"], env="halfcheetah", skill_space=(0,), skill_dim=3, num_envs=2,
+                            steps_per_iteration=2, warmup_iterations=0, dynamics_batch=4, sac_batch=4)
+  tr = trainer.Trainer(trainer.make_env(cfg), cfg)
+  state, m = jax.jit(tr.iteration)(tr.init(jax.random.PRNGKey(0)))
+  assert all(np.isfinite(float(v)) for v in m.values())
+  chex.assert_shape(tr.skill_state(state.env.state), (2, 1))
