@@ -1,4 +1,5 @@
 # make test | make collect | make train | make eval | make export   (CONFIG=default|paper; ARGS='--no-video' etc. are added to the doi command)
+# make dads                          off-DADS skills online + MPC over them (DADS_CONFIG=default|ant; DADS_ARGS for `doi dads train`)
 # make venv [CUDA=12] [VENV=path]   the virtual environment: requirements.lock's exact pins, then this project
 # make lock                          rewrite requirements.lock from the venv (run on Python 3.11)
 # docs/INSTALL.md says what each step installs and how long it takes.
@@ -12,6 +13,9 @@ EPSILON ?= 0 1 2 4
 DATA   ?= data/$(CONFIG)
 RUN    ?= runs/$(CONFIG)
 ARGS   ?=
+DADS_CONFIG ?= default
+DADS_RUN    ?= runs/dads-$(DADS_CONFIG)
+DADS_ARGS   ?=
 # One stamp per flavour: `make venv CUDA=12` on a CPU venv adds the CUDA wheels instead of finding it up to date.
 STAMP  := $(VENV)/.installed$(if $(CUDA),-cuda$(CUDA))
 
@@ -19,7 +23,7 @@ STAMP  := $(VENV)/.installed$(if $(CUDA),-cuda$(CUDA))
 # tests/conftest.py and `doi eval` each try osmesa and egl in a separate Python and fall back to MUJOCO_GL=disabled
 # (the rendering tests skip, eval writes no videos). Set MUJOCO_GL yourself to choose; it is checked the same way.
 
-.PHONY: venv lock test collect train eval export clean
+.PHONY: venv lock test collect train eval export dads clean
 
 venv: $(STAMP)
 
@@ -54,6 +58,10 @@ eval: venv
 
 export: venv
 	$(DOI) export --run $(RUN) --data $(DATA) $(ARGS)
+
+dads: venv
+	$(DOI) dads train --config $(DADS_CONFIG) --out $(DADS_RUN) $(DADS_ARGS)
+	$(DOI) dads plan --run $(DADS_RUN)
 
 clean:
 	rm -rf $(VENV) *.egg-info

@@ -228,3 +228,27 @@ def test_one_iteration_on_an_mjx_robot_with_a_one_dimensional_skill_space():
   state, m = jax.jit(tr.iteration)(tr.init(jax.random.PRNGKey(0)))
   assert all(np.isfinite(float(v)) for v in m.values())
   chex.assert_shape(tr.skill_state(state.env.state), (2, 1))
+
+
+def test_on_policy_transitions_get_weight_one_even_where_tanh_saturates():
+  """The behaviour log-probability is stored with the pre-squash sample u, so the current policy's own samples get
+  π/β = 1 exactly, also where tanh(u) rounds to ±1 (|u| ≳ 9, where atanh of the action cannot give u back)."""
+  actor = networks.Actor((8,), 2)
+  obs, z = jnp.ones((64, 3)), jnp.zeros((64, 2))
+  p = actor.init(jax.random.PRNGKey(0), obs, z)
+  p = jax.tree.map(lambda x: x * 3.0, p)          # wide and large: many saturated samples
+  u, logp = networks.sample_pre_tanh(actor, p, obs, z, jax.random.PRNGKey(1))
+  assert np.any(np.abs(np.asarray(jnp.tanh(u))) == 1.0)
+  now = networks.pre_tanh_log_prob(actor, p, obs, z, u)
+  np.testing.assert_allclose(np.asarray(losses.importance_weights(now, logp, 10.0)), 1.0, rtol=1e-5)
+
+
+def test_env_kwargs_reach_the_env_and_bad_ones_are_named():
+  import dataclasses
+  cfg = config.NAMED["smoke"]
+  env = trainer.make_env(dataclasses.replace(cfg, env_kwargs='{"bound": 2.0}'))
+  assert env.config.bound == 2.0 and env.config.episode_length == cfg.episode_length
+  with pytest.raises(UserError, match="dads.env_kwargs: not valid JSON"):
+    trainer.make_env(dataclasses.replace(cfg, env_kwargs="{bound: 2}"))
+  with pytest.raises(UserError, match="unknown config field"):
+    trainer.make_env(dataclasses.replace(cfg, env_kwargs='{"wall": 2}'))

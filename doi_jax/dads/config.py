@@ -22,6 +22,8 @@ class DadsConfig:
   """Environment name of the registry (`envs.make`)."""
   episode_length: int = 100
   """Steps per episode (passed to the env as `episode_length`)."""
+  env_kwargs: str = ""
+  """Other env config fields, as a JSON object, e.g. '{"terminate_when_unhealthy": false}'."""
   skill_dim: int = 2
   """Size of the continuous skill z, drawn uniformly from [-1, 1]^skill_dim at every episode start."""
   skill_space: Tuple[int, ...] = (0, 1)
@@ -119,7 +121,9 @@ def _ant() -> DadsConfig:
   # The papers' Ant x-y set-up: 200-step episodes, 512-unit networks, 2-D skills on the x-y coordinates, a
   # replay buffer; 64 envs on a GPU instead of one robot, with the update-to-data ratio of the authors' config
   # (64 SAC and 8 dynamics steps per 500 env steps ≈ 0.13: here 4096 steps per iteration, 512 SAC steps).
-  return DadsConfig(env="ant", episode_length=200, num_envs=128, steps_per_iteration=32, num_iterations=2000,
+  # The ant does not end its episodes when it flips or jumps (terminate_when_unhealthy off): the intrinsic reward is
+  # often negative early on, and an episode that can end would reward ending it.
+  return DadsConfig(env="ant", episode_length=200, env_kwargs='{"terminate_when_unhealthy": false}', num_envs=128, steps_per_iteration=32, num_iterations=2000,
                     warmup_iterations=2, buffer_size=500_000, hidden_sizes=(512, 512), dynamics_hidden=(512, 512),
                     dynamics_steps=64, sac_steps=512, log_every=10, checkpoint_every=100)
 

@@ -59,17 +59,24 @@ class SkillDynamics(nn.Module):
     return logits, means.reshape(means.shape[:-1] + (self.num_components, self.out_size))
 
 
-def sample_action(actor: Actor, params, obs, skill, key):
-  """A tanh-Gaussian sample and its log-probability (Jacobian included): ([B, A] in (-1, 1), [B])."""
+def sample_pre_tanh(actor: Actor, params, obs, skill, key):
+  """A tanh-Gaussian sample before the squash, u [B, A] (the action is tanh(u)), and log π(tanh(u)) [B]."""
   mean, log_std = actor.apply(params, obs, skill)
   u = mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape)
-  return jnp.tanh(u), nets.gaussian_log_prob(u, mean, log_std) - nets.tanh_log_det_jacobian(u)
+  return u, nets.gaussian_log_prob(u, mean, log_std) - nets.tanh_log_det_jacobian(u)
 
 
-def action_log_prob(actor: Actor, params, obs, skill, action):
-  """log π(action | obs, skill) [B] of actions in [-1, 1] (clipped off ±1 before atanh)."""
+def sample_action(actor: Actor, params, obs, skill, key):
+  """A tanh-Gaussian sample and its log-probability (Jacobian included): ([B, A] in (-1, 1), [B])."""
+  u, log_prob = sample_pre_tanh(actor, params, obs, skill, key)
+  return jnp.tanh(u), log_prob
+
+
+def pre_tanh_log_prob(actor: Actor, params, obs, skill, u):
+  """log π(tanh(u) | obs, skill) [B] of pre-squash samples u [B, A]. Taken on u rather than on the action, because
+  tanh(u) rounds to ±1 in float32 for |u| ≳ 9 and atanh cannot give u back there."""
   mean, log_std = actor.apply(params, obs, skill)
-  return nets.tanh_gaussian_log_prob(mean, log_std, action)
+  return nets.gaussian_log_prob(u, mean, log_std) - nets.tanh_log_det_jacobian(u)
 
 
 def deterministic_action(actor: Actor, params, obs, skill):

@@ -37,12 +37,28 @@ from doi_jax.dads.config import DadsConfig
 from doi_jax.errors import UserError
 
 
+def env_kwargs(cfg: DadsConfig) -> dict:
+  """`cfg.env_kwargs` parsed (UserError naming the field if it is not a JSON object)."""
+  import json
+  if not cfg.env_kwargs.strip():
+    return {}
+  try:
+    kwargs = json.loads(cfg.env_kwargs)
+  except json.JSONDecodeError as e:
+    raise UserError(f"dads.env_kwargs: not valid JSON ({e.msg}): {cfg.env_kwargs!r}") from None
+  if not isinstance(kwargs, dict):
+    raise UserError(f"dads.env_kwargs: must be a JSON object of env config fields, got {cfg.env_kwargs!r}")
+  if "episode_length" in kwargs:
+    raise UserError("dads.env_kwargs: give the episode length as --episode-length, not inside env_kwargs")
+  return kwargs
+
+
 def make_env(cfg: DadsConfig):
-  """The registry's env `cfg.env` with `cfg.episode_length` (where the env takes that field)."""
+  """The registry's env `cfg.env` with `cfg.episode_length` (where the env takes that field) and `cfg.env_kwargs`."""
   import envs
   fields = envs.config_fields(cfg.env)
   kwargs = {} if fields is not None and "episode_length" not in fields else {"episode_length": cfg.episode_length}
-  return envs.make(cfg.env, **kwargs)
+  return envs.make(cfg.env, **kwargs, **env_kwargs(cfg))
 
 
 def validate(cfg: DadsConfig, env=None) -> None:
@@ -109,7 +125,7 @@ class Trainer:
     self.target_entropy = -float(self.action_size)
     Z, D, A = cfg.skill_dim, self.obs_size, self.action_size
     dummy = dict(obs=jnp.zeros((D,)), next_obs=jnp.zeros((D,)), skill=jnp.zeros((Z,)), action=jnp.zeros((A,)),
-                 log_prob=jnp.zeros(()), s=jnp.zeros((S,)), s_next=jnp.zeros((S,)), terminal=jnp.zeros(()))
+                 u=jnp.zeros((A,)), log_prob=jnp.zeros(()), s=jnp.zeros((S,)), s_next=jnp.zeros((S,)), terminal=jnp.zeros(()))
     self.buffer = replay_buffers.UniformSamplingQueue(cfg.buffer_size, dummy, cfg.sac_batch)
     self.dyn_buffer = replay_buffers.UniformSamplingQueue(cfg.buffer_size, dummy, cfg.dynamics_batch)
     self._run = {}
@@ -154,10 +170,11 @@ class Trainer:
     def step(carry: EnvCarry, k):
       k_a, k_z = jax.random.split(k)
       obs = carry.state.obs
-      action, log_prob = networks.sample_action(self.actor, actor_params, obs, carry.skill, k_a)
+      u, log_prob = networks.sample_pre_tanh(self.actor, actor_params, obs, carry.skill, k_a)
+      action = jnp.tanh(u)
       nstate = jax.vmap(self.env.step)(carry.state, action)
       done = nstate.done > 0
-      tr = dict(obs=obs, next_obs=nstate.obs, skill=carry.skill, action=action, log_prob=log_prob,
+      tr = dict(obs=obs, next_obs=nstate.obs, skill=carry.skill, action=action, u=u, log_prob=log_prob,
                 s=self.skill_state(carry.state), s_next=self.skill_state(nstate),
                 terminal=nstate.done * (1.0 - nstate.info["truncation"]))
 
@@ -179,7 +196,7 @@ class Trainer:
     def one(carry, _):
       learner, buf = carry
       buf, b = self.dyn_buffer.sample_internal(buf)
-      log_now = networks.action_log_prob(self.actor, state.actor.params, b["obs"], b["skill"], b["action"])
+      log_now = networks.pre_tanh_log_prob(self.actor, state.actor.params, b["obs"], b["skill"], b["u"])
       w = losses.importance_weights(log_now, b["log_prob"], cfg.is_clip)
       learner, loss, m = nets.gradient_step(learner, self.dyn_tx, losses.dynamics_loss, self.dynamics, state.norm,
                                             b["s"], b["skill"], b["s_next"], w)
