@@ -10,15 +10,19 @@ agent there):
 - `json_floats(x)`: numbers for a strict-JSON log: NaN and ±inf become null.
 - `config_diff(now, before)`: the fields in which two JSON records differ, as one readable line each; `comparable`
   drops the keys that a resume must ignore (`provenance`: where and with what the run was made).
+- `deferred_interrupt()`: Ctrl-C waits until the block (a checkpoint being written) is done.
 - `with_provenance(record)`: the record plus `provenance` (doi_jax.provenance.provenance(): package version, git
   commit, JAX version, devices).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
+import signal
+import threading
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -85,6 +89,24 @@ def latest_checkpoint(path: Path, hint: str = "use a fresh --out folder") -> int
     raise UserError(f"{path}: not a folder; {hint}")
   with Checkpoints(path, read_only=True) as ckpt:
     return ckpt.latest()
+
+
+@contextlib.contextmanager
+def deferred_interrupt():
+  """Holds back Ctrl-C (SIGINT) while the block runs — a checkpoint being written — and raises KeyboardInterrupt
+  after it, so that an interrupt never leaves a half-written checkpoint or an orbax traceback. Outside the main
+  thread (where no handler can be installed) the block runs as it is."""
+  if threading.current_thread() is not threading.main_thread():
+    yield
+    return
+  got = []
+  previous = signal.signal(signal.SIGINT, lambda *_: got.append(True))
+  try:
+    yield
+  finally:
+    signal.signal(signal.SIGINT, previous)
+  if got:
+    raise KeyboardInterrupt
 
 
 # ------------------------------------------------------------------------------- metrics logs

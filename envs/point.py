@@ -24,8 +24,9 @@ class PointConfig:
   """Steps per episode (a time-out ends it)."""
   step_size: float = 0.1
   """Displacement per step at |action| = 1 (m)."""
-  bound: float = 5.0
-  """Walls at x, y = ±bound (m)."""
+  bound: float = 12.0
+  """Walls at x, y = ±bound (m): beyond the 10 m that a 100-step episode can go, so that skills are not told apart by
+  the corners they run into."""
   init_noise: float = 0.1
   """Start positions are uniform in [-init_noise, init_noise]² (m)."""
 

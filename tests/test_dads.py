@@ -252,3 +252,50 @@ def test_env_kwargs_reach_the_env_and_bad_ones_are_named():
     trainer.make_env(dataclasses.replace(cfg, env_kwargs="{bound: 2}"))
   with pytest.raises(UserError, match="unknown config field"):
     trainer.make_env(dataclasses.replace(cfg, env_kwargs='{"wall": 2}'))
+
+
+def test_force_checks_everything_before_deleting_and_nonsense_values_are_refused(tmp_path, capsys):
+  run = tmp_path / "run"
+  assert cli.main(["dads", "train", "--config", "smoke", "--out", str(run), "--no-progress"]) == 0
+  capsys.readouterr()
+  kept = sorted(p.name for p in run.iterdir())
+  for bad, says in ((["--env", "nosuchenv"], "unknown env 'nosuchenv'"),
+                    (["--skill-space", "7"], "dads.skill_space index 7 is out of range"),
+                    (["--env-kwargs", '{"nosuch": 1}'], "unknown config field"),
+                    (["--env-kwargs", '{"step_size": "abc"}'], "dads.env_kwargs"),
+                    (["--hidden-sizes", "0"], "dads.hidden_sizes: every layer needs >= 1 unit"),
+                    (["--learning-rate", "nan"], "dads.learning_rate must be a finite number > 0"),
+                    (["--alpha", "-1"], "dads.alpha must be a finite number > 0"),
+                    (["--is-clip", "0.5"], "dads.is_clip must be a finite number >= 1"),
+                    (["--reward-scale", "nan"], "dads.reward_scale"),
+                    (["--warmup-iterations", "100"], "leaves no training iteration")):
+    assert cli.main(["dads", "train", "--config", "smoke", "--out", str(run), "--force", *bad]) == 2, bad
+    assert says in capsys.readouterr().err, bad
+    assert sorted(p.name for p in run.iterdir()) == kept, bad
+  for bad, says in ((["--goal", "1", "2", "3"], "do not make whole goals"),
+                    (["--goal", "1e30", "1"], "magnitude <= 1e6"),
+                    (["--mppi-gamma", "nan"], "--mppi-gamma must be a finite number"),
+                    (["--success-radius", "nan"], "--success-radius"),
+                    (["--primitive-steps", "50"], "longer than the run's episodes")):
+    assert cli.main(["dads", "plan", "--run", str(run), *bad]) == 2, bad
+    assert says in capsys.readouterr().err, bad
+  assert not (run / "plan.json").exists()
+
+
+def test_a_run_killed_after_its_policy_was_saved_finishes_and_a_one_dimensional_skill_space_plans(tmp_path):
+  run = tmp_path / "run"
+  assert cli.main(["dads", "train", "--config", "smoke", "--out", str(run), "--skill-space", "0", "--skill-dim", "1",
+                   "--no-progress"]) == 0
+  (run / "done.json").unlink()            # as if killed between the policy's save and done.json
+  assert cli.main(["dads", "train", "--config", "smoke", "--out", str(run), "--skill-space", "0", "--skill-dim", "1",
+                   "--no-progress"]) == 0
+  assert (run / "done.json").exists()
+  assert cli.main(["dads", "plan", "--run", str(run), "--goal", "1.5", "--primitive-steps", "5"]) == 0
+  rec = json.loads((run / "plan.json").read_text())
+  assert rec["goals"] == [[1.5]] and (run / "plan.png").stat().st_size > 5000
+  # a run made before a config field existed resumes / is recognised (the field counts as its default)
+  cfg = json.loads((run / "config.json").read_text())
+  del cfg["config"]["env_kwargs"]
+  (run / "config.json").write_text(json.dumps(cfg))
+  assert cli.main(["dads", "train", "--config", "smoke", "--out", str(run), "--skill-space", "0", "--skill-dim", "1",
+                   "--no-progress"]) == 0

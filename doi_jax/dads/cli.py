@@ -2,7 +2,7 @@
 
   doi dads train --out DIR [--config default|ant|smoke] [--env NAME] [any DadsConfig field]
       trains (or resumes) into DIR, then evaluates the skills (eval.json, skills.png)
-  doi dads eval --run DIR [--episodes N] [--skills K]
+  doi dads eval --run DIR [--episodes N] [--skills K] [--prediction-steps N]
       eval.json and skills.png again (other rollouts)
   doi dads plan --run DIR [--goal X Y [X Y ...]] [any PlanConfig field]
       MPC over the skills toward each goal, beside a prior skill per replanning: plan.json, plan.png
@@ -35,7 +35,8 @@ class TrainCommand:
 
   out: Annotated[str | None, tyro.conf.arg(metavar="DIR", help_behavior_hint="(required)")] = None
   """Run folder: config.json, metrics.jsonl, tb/, checkpoints/, policy/, done.json, eval.json, skills.png. An
-  unfinished run of the same config resumes."""
+  unfinished run of the same config resumes; a finished one is only evaluated again (eval.json and skills.png are
+  replaced)."""
   config: Literal[tuple(NAMED)] = "default"  # type: ignore[valid-type]
   """Named config (`default`: point2d on 2 CPU cores; `ant`: the papers' Ant x-y set-up on a GPU; `smoke`: tests)."""
   force: bool = False
@@ -53,13 +54,13 @@ class EvalCommand:
   """Roll out a finished run's skills: eval.json (spread, displacement, skill-dynamics error) and skills.png."""
 
   run: Annotated[str | None, tyro.conf.arg(metavar="DIR", help_behavior_hint="(required)")] = None
-  """A finished `doi dads train` folder."""
+  """A finished `doi dads train` folder (its eval.json and skills.png are replaced)."""
   episodes: int = 4
   """Episodes per skill (from different reset states)."""
   skills: int = 8
   """Skills evaluated: for 2-D skills this many directions on the unit circle plus z = 0, else prior draws."""
-  horizon: int = 10
-  """Steps over which the skill dynamics' open-loop prediction is scored."""
+  prediction_steps: int = 10
+  """Env steps over which the skill dynamics' open-loop prediction is scored (shorter than an episode)."""
   seed: int = 0
   """Rollout seed."""
 
@@ -70,9 +71,10 @@ class PlanCommand:
 
   run: Annotated[str | None, tyro.conf.arg(metavar="DIR", help_behavior_hint="(required)")] = None
   """A finished `doi dads train` folder."""
-  goal: Tuple[float, ...] = ()
-  """Goal coordinates in the skill space, one goal after another (`--goal 3 0 0 3`: two 2-D goals). None given:
-  `goals` goals evenly on a circle of radius `goal_distance` around the start."""
+  goal: Annotated[Tuple[float, ...], tyro.conf.arg(metavar="X [Y ...]")] = ()
+  """Goals in skill-space coordinates (absolute: the envs start near the origin), one goal after another
+  (`--goal 3 0 0 3`: two 2-D goals). Without it: `--goals` goals evenly on a circle of radius `--goal-distance`
+  around the origin."""
   cfg: Annotated[PlanConfig, tyro.conf.arg(name="")] = PlanConfig()
   """Planner hyper-parameters."""
 
@@ -83,8 +85,8 @@ def _required(value, option: str, what: str):
   return value
 
 
-def _parse(cls, argv, description):
-  return tyro.cli(cls, args=list(argv), prog=PROG, description=description)
+def _parse(cls, argv, sub, description):
+  return tyro.cli(cls, args=list(argv), prog=f"{PROG} {sub}", description=description)
 
 
 def clear_outputs(out: Path) -> None:
@@ -97,30 +99,37 @@ def clear_outputs(out: Path) -> None:
       p.unlink()
 
 
-def evaluate_run(run: Path, episodes: int = 4, count: int = 8, horizon: int = 10, seed: int = 0, skills=None) -> dict:
-  """eval.json and skills.png of a finished run; returns eval.json's record."""
+def evaluate_run(run: Path, episodes: int = 4, count: int = 8, prediction_steps: int | None = 10, seed: int = 0,
+                 skills=None) -> dict:
+  """skills.png, then eval.json, of a finished run; returns eval.json's record. prediction_steps None: 10, or one
+  less than an episode where episodes are shorter."""
   from doi_jax.dads import evaluate, trainer
   from doi_jax.fileio import write_json
   from doi_jax.runs import with_provenance
 
-  if episodes < 1 or count < 1 or horizon < 1:
-    raise UserError(f"--episodes, --skills and --horizon must be >= 1 (got {episodes}, {count}, {horizon})")
   skills = skills if skills is not None else trainer.load(run)
-  if horizon >= skills.cfg.episode_length:
-    raise UserError(f"--horizon {horizon} must be shorter than an episode ({skills.cfg.episode_length} steps)")
+  T = skills.cfg.episode_length
+  if prediction_steps is None:
+    prediction_steps = max(1, min(10, T - 1))
+  if episodes < 1 or count < 1 or prediction_steps < 1:
+    raise UserError(f"--episodes, --skills and --prediction-steps must be >= 1 (got {episodes}, {count}, "
+                    f"{prediction_steps})")
+  if prediction_steps >= T:
+    raise UserError(f"--prediction-steps {prediction_steps} must be shorter than an episode ({T} steps)")
   zs = evaluate.skill_grid(skills.cfg.skill_dim, count, seed)
   ro = evaluate.rollouts(skills, zs, episodes, seed)
-  summary = evaluate.summarise(skills, zs, ro, horizon)
+  summary = evaluate.summarise(skills, zs, ro, prediction_steps)
   record = with_provenance({"run": str(run), "env": skills.cfg.env, "episodes_per_skill": episodes, "seed": seed,
                             "skill_space_qpos": list(skills.cfg.skill_space), **summary})
-  write_json(run / "eval.json", record)
+  # the figure first: a failure leaves the previous pair, not a new eval.json beside an old figure
   evaluate.plot(ro, zs, run / "skills.png", title=f"{skills.cfg.env}: skills (deterministic), {episodes} ep. each")
+  write_json(run / "eval.json", record)
   return record
 
 
 def _print_eval(rec: dict, run: Path) -> None:
   pe = rec["prediction_error"]
-  print(f"{PROG}: skills of {run}: final positions {rec['spread']:.2f} apart on average (random actions: "
+  print(f"{PROG}: skills of {run}: episodes end {rec['spread']:.2f} apart on average (random actions: "
         f"{rec['spread_random_actions']:.2f}); displacement {rec['displacement']:.2f} (random actions "
         f"{rec['displacement_random_actions']:.2f}); skill dynamics explains {100 * pe['explained']:.0f} % of the "
         f"motion over {pe['horizon']} steps → {run / 'eval.json'}, {run / 'skills.png'}")
@@ -138,23 +147,25 @@ def train_main(argv) -> int:
   from doi_jax.dads import trainer
   if out.exists() and not out.is_dir():
     raise UserError(f"--out {out}: not a folder")
+  # everything is checked, the env's fields too, before --force deletes anything
   trainer.validate(cmd.cfg)
+  trainer.validate(cmd.cfg, trainer.make_env(cmd.cfg))
   if cmd.force:
     clear_outputs(out)
   done = trainer.train(cmd.cfg, out, progress=cmd.progress)
   print(f"{PROG}: trained {done['iterations']} iterations ({done['env_steps']:,} env steps) in "
         f"{done['train_s']:.0f} s → {out}")
-  _print_eval(evaluate_run(out, episodes=cmd.episodes), out)
+  _print_eval(evaluate_run(out, episodes=cmd.episodes, prediction_steps=None), out)
   return 0
 
 
 def eval_main(argv) -> int:
   try:
-    cmd = _parse(EvalCommand, argv, EvalCommand.__doc__)
+    cmd = _parse(EvalCommand, argv, "eval", EvalCommand.__doc__)
   except SystemExit as e:
     return int(e.code or 0)
   run = Path(_required(cmd.run, "--run DIR", "a finished `doi dads train` folder"))
-  _print_eval(evaluate_run(run, cmd.episodes, cmd.skills, cmd.horizon, cmd.seed), run)
+  _print_eval(evaluate_run(run, cmd.episodes, cmd.skills, cmd.prediction_steps, cmd.seed), run)
   return 0
 
 
@@ -164,11 +175,11 @@ def goals_of(cmd: PlanCommand, size: int) -> np.ndarray:
     if len(cmd.goal) % size:
       raise UserError(f"--goal: {len(cmd.goal)} numbers do not make whole goals of the skill space's {size} "
                       "coordinates (give them one goal after another)")
-    g = np.asarray(cmd.goal, np.float32).reshape(-1, size)
-    if not np.all(np.isfinite(g)):
-      raise UserError("--goal: coordinates must be finite numbers")
-    return g
-  if cmd.cfg.goals < 1 or not cmd.cfg.goal_distance > 0:
+    g = np.asarray(cmd.goal, np.float64).reshape(-1, size)
+    if not np.all(np.isfinite(g)) or np.any(np.abs(g) > 1e6):
+      raise UserError("--goal: coordinates must be finite numbers of magnitude <= 1e6")
+    return g.astype(np.float32)
+  if cmd.cfg.goals < 1 or not (np.isfinite(cmd.cfg.goal_distance) and 0 < cmd.cfg.goal_distance <= 1e6):
     raise UserError(f"--goals must be >= 1 and --goal-distance > 0 (got {cmd.cfg.goals}, {cmd.cfg.goal_distance})")
   a = np.linspace(0, 2 * np.pi, cmd.cfg.goals, endpoint=False)
   ring = np.zeros((cmd.cfg.goals, size), np.float32)
@@ -179,34 +190,35 @@ def goals_of(cmd: PlanCommand, size: int) -> np.ndarray:
 
 
 def plan_run(run: Path, pcfg: PlanConfig, goals: np.ndarray, skills=None) -> dict:
-  """plan.json and plan.png of a finished run; returns plan.json's record."""
+  """plan.png, then plan.json, of a finished run; returns plan.json's record."""
   from doi_jax.dads import evaluate, planner, trainer
   from doi_jax.fileio import write_json
   from doi_jax.runs import with_provenance
 
   skills = skills if skills is not None else trainer.load(run)
-  if pcfg.success_radius <= 0:
-    raise UserError(f"--success-radius must be > 0 (got {pcfg.success_radius})")
+  if not (np.isfinite(pcfg.success_radius) and pcfg.success_radius > 0):
+    raise UserError(f"--success-radius must be a finite number > 0 (got {pcfg.success_radius})")
   planner.validate(pcfg, skills.cfg.episode_length)
-  # goals are relative to the start: the env's reset positions are near the skill space's origin
   res = planner.run(skills, pcfg, goals)
 
   def stats(r):
     d = np.asarray(r["final_distance"])
     return {"final_distance": float(d.mean()), "min_distance": float(np.mean(r["min_distance"])),
-            "success_rate": float(np.mean(d < pcfg.success_radius)), "per_goal_final_distance": d.tolist()}
+            "success_rate": float(np.mean(d < pcfg.success_radius)),
+            "reached_rate": float(np.mean(np.asarray(r["min_distance"]) < pcfg.success_radius)),
+            "per_goal_final_distance": d.tolist()}
 
   record = with_provenance({"run": str(run), "env": skills.cfg.env, "plan": configs.to_dict(pcfg),
                             "goals": goals.tolist(), "planned": stats(res["planned"]),
                             "prior_skills": stats(res["prior_skills"])})
-  write_json(run / "plan.json", record)
   evaluate.plot_plans(res, goals, run / "plan.png", pcfg.success_radius)
+  write_json(run / "plan.json", record)
   return record
 
 
 def plan_main(argv) -> int:
   try:
-    cmd = _parse(PlanCommand, argv, PlanCommand.__doc__)
+    cmd = _parse(PlanCommand, argv, "plan", PlanCommand.__doc__)
   except SystemExit as e:
     return int(e.code or 0)
   run = Path(_required(cmd.run, "--run DIR", "a finished `doi dads train` folder"))
@@ -216,8 +228,9 @@ def plan_main(argv) -> int:
   rec = plan_run(run, cmd.cfg, goals, skills=skills)
   p, b = rec["planned"], rec["prior_skills"]
   print(f"{PROG}: {len(goals)} goals: planned episodes end {p['final_distance']:.2f} from the goal "
-        f"({100 * p['success_rate']:.0f} % within {cmd.cfg.success_radius}); a prior skill per replanning ends "
-        f"{b['final_distance']:.2f} away ({100 * b['success_rate']:.0f} %) → {run / 'plan.json'}, {run / 'plan.png'}")
+        f"({100 * p['success_rate']:.0f} % within {cmd.cfg.success_radius}, {100 * p['reached_rate']:.0f} % pass "
+        f"within it); a prior skill per replanning ends {b['final_distance']:.2f} away "
+        f"({100 * b['success_rate']:.0f} %, {100 * b['reached_rate']:.0f} %) → {run / 'plan.json'}, {run / 'plan.png'}")
   return 0
 
 

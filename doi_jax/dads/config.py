@@ -3,8 +3,8 @@
 Sources: Sharma et al., "Dynamics-Aware Unsupervised Discovery of Skills" (DADS, ICLR 2020) and "Emergent
 Real-World Robotic Skills via Unsupervised Off-Policy Reinforcement Learning" (off-DADS, RSS 2020), and the
 authors' public Ant x-y configuration (replay buffer, 4-component skill dynamics with fixed variance, SAC with a fixed
-entropy weight 0.1, importance-sampling clip 10, 100 prior samples for the reward, MPC with horizon 1 × 10 steps,
-50 candidates, 10 MPPI refinements). `default` is point2d on a 2-core CPU (a minute); `ant` is the papers' Ant x-y
+entropy weight 0.1, importance-sampling clip 10, 100 prior samples for the reward, MPC with horizon 1, 50 candidates,
+10 MPPI refinements; it holds each skill for 10 steps, our default 5). `default` is point2d on a 2-core CPU (a few minutes); `ant` is the papers' Ant x-y
 set-up for one GPU; `smoke` is for tests.
 """
 
@@ -76,7 +76,8 @@ class DadsConfig:
   """The intrinsic reward is multiplied by this for SAC."""
   # host loop
   log_every: int = 10
-  """Iterations per jitted lax.scan between logging."""
+  """Iterations between records of metrics.jsonl (one jitted lax.scan runs gcd(log_every, checkpoint_every,
+  num_iterations) iterations)."""
   checkpoint_every: int = 50
   """Iterations between checkpoints (the whole state, replay buffer included; only the latest is kept)."""
   seed: int = 0
@@ -91,8 +92,9 @@ class PlanConfig:
 
   horizon: int = 1
   """Skills per planned sequence."""
-  primitive_steps: int = 10
-  """Env steps each skill is held for (in the plan and in the env)."""
+  primitive_steps: int = 5
+  """Env steps each skill is held for (in the plan and in the env). The authors' Ant set-up holds each for 10; on
+  point2d, whose skills move 1 m in 10 steps, 10 overshoots the goals (final distance 0.57 against 0.29 m)."""
   candidates: int = 50
   """Skill sequences sampled per refinement."""
   refine_steps: int = 10
@@ -104,7 +106,7 @@ class PlanConfig:
   smoothing: float = 0.9
   """Weight of the refined mean against the previous one (DADS's β)."""
   goals: int = 16
-  """Goals (episodes) when none are given: evenly spaced on a circle of radius `goal_distance` around the start."""
+  """Goals (episodes) when none are given: evenly spaced on a circle of radius `goal_distance` around the origin."""
   goal_distance: float = 3.0
   """Distance of those goals from the start (skill-space units, m for x-y)."""
   success_radius: float = 0.5
@@ -119,7 +121,7 @@ def _default() -> DadsConfig:
 
 def _ant() -> DadsConfig:
   # The papers' Ant x-y set-up: 200-step episodes, 512-unit networks, 2-D skills on the x-y coordinates, a
-  # replay buffer; 64 envs on a GPU instead of one robot, with the update-to-data ratio of the authors' config
+  # replay buffer; 128 envs on a GPU instead of one robot, with the update-to-data ratio of the authors' config
   # (64 SAC and 8 dynamics steps per 500 env steps ≈ 0.13: here 4096 steps per iteration, 512 SAC steps).
   # The ant does not end its episodes when it flips or jumps (terminate_when_unhealthy off): the intrinsic reward is
   # often negative early on, and an episode that can end would reward ending it.

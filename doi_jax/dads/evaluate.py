@@ -2,8 +2,9 @@
 well the skill dynamics predicts them, and the figure of their skill-space trajectories.
 
 Numbers (all measured in one program, baselines included):
-  spread              mean pairwise distance between the skills' final skill-space positions; beside it the same for
-                      episodes of uniformly random actions (what moving without skills gives)
+  spread              mean pairwise distance between the final skill-space positions of the skills' episodes from the
+                      same start (averaged over the starts); beside it the same for the episodes of uniformly random
+                      actions (what moving without skills gives)
   displacement        mean distance from start to end, per skill and over the skills
   prediction_error    ‖ŝ − s‖ after `horizon` steps, ŝ chained from the true start with the skill dynamics' mean
                       prediction (the planner's model), over every start of the rollout; beside it the same for a
@@ -97,20 +98,35 @@ def mean_pairwise_distance(x: np.ndarray) -> float:
 
 def summarise(skills, zs, ro: dict, horizon: int) -> dict:
   s, rs = ro["s"], ro["random_s"]
-  final = s[:, :, -1].mean(axis=1)                                            # [K, S] mean over episodes
+  final = s[:, :, -1]                                                         # [K, B, S]
   disp = np.linalg.norm(s[:, :, -1] - s[:, :, 0], axis=-1)                    # [K, B]
   rdisp = np.linalg.norm(rs[:, -1] - rs[:, 0], axis=-1)
-  # the random-action baseline's spread: its episodes stand in for skills (as many as there are skills, or all)
-  r_final = rs[:, -1]
+  # both spreads are over independent episodes' end points: the K skills from one start (averaged over the B
+  # starts), and the B random-action episodes
   return {
-      "skills": [{"z": np.asarray(z).tolist(), "final": f.tolist(), "displacement": float(d.mean())}
-                 for z, f, d in zip(np.asarray(zs), final, disp)],
-      "spread": mean_pairwise_distance(final),
-      "spread_random_actions": mean_pairwise_distance(r_final),
+      "skills": [{"z": np.asarray(z).tolist(), "final_mean": f.mean(0).tolist(), "final_std": f.std(0).tolist(),
+                  "displacement": float(d.mean())} for z, f, d in zip(np.asarray(zs), final, disp)],
+      "spread": float(np.mean([mean_pairwise_distance(final[:, b]) for b in range(final.shape[1])])),
+      "spread_random_actions": mean_pairwise_distance(rs[:, -1]),
       "displacement": float(disp.mean()),
       "displacement_random_actions": float(rdisp.mean()),
       "prediction_error": prediction_errors(skills, zs, s, horizon),
   }
+
+
+def _xy(traj):
+  """Plot coordinates of skill-space paths [..., T, S]: the first two coordinates, or (time, s) for one."""
+  traj = np.asarray(traj)
+  if traj.shape[-1] > 1:
+    return traj[..., 0], traj[..., 1]
+  return np.broadcast_to(np.arange(traj.shape[-2]), traj.shape[:-1]), traj[..., 0]
+
+
+def _labels(ax, size: int) -> None:
+  ax.set_xlabel("skill space [0]" if size > 1 else "step")
+  ax.set_ylabel("skill space [1]" if size > 1 else "skill space [0]")
+  if size > 1:
+    ax.set_aspect("equal", adjustable="datalim")
 
 
 def plot(ro: dict, zs, path, title: str = "") -> None:
@@ -125,21 +141,19 @@ def plot(ro: dict, zs, path, title: str = "") -> None:
   s, rs = ro["s"], ro["random_s"]
   zs = np.asarray(zs)
   fig, ax = plt.subplots(figsize=(5.2, 5))
+  size = s.shape[-1]
   for b in range(rs.shape[0]):
-    ax.plot(rs[b, :, 0], rs[b, :, 1] if rs.shape[-1] > 1 else np.zeros(rs.shape[1]), color="0.75", lw=0.8,
-            label="random actions" if b == 0 else None)
+    ax.plot(*_xy(rs[b]), color="0.75", lw=0.8, label="random actions" if b == 0 else None)
   cmap = plt.get_cmap("hsv")
   for k in range(s.shape[0]):
     angle = (np.arctan2(zs[k, 1], zs[k, 0]) / (2 * np.pi)) % 1.0 if zs.shape[1] > 1 else k / s.shape[0]
     color = "k" if np.allclose(zs[k], 0) else cmap(angle)
     for b in range(s.shape[1]):
-      y = s[k, b, :, 1] if s.shape[-1] > 1 else np.zeros(s.shape[2])
-      ax.plot(s[k, b, :, 0], y, color=color, lw=1.2,
-              label=f"z = ({', '.join(f'{v:.2f}' for v in zs[k][:2])})" if b == 0 and k < 12 else None)
-  ax.scatter([s[0, 0, 0, 0]], [s[0, 0, 0, 1] if s.shape[-1] > 1 else 0], color="k", marker="o", zorder=5)
-  ax.set_xlabel("skill space [0]")
-  ax.set_ylabel("skill space [1]")
-  ax.set_aspect("equal", adjustable="datalim")
+      ax.plot(*_xy(s[k, b]), color=color, lw=1.2,
+              label=f"z = ({', '.join(f'{v:.2f}' for v in zs[k][:3])})" if b == 0 and k < 12 else None)
+  if size > 1:
+    ax.scatter([s[0, 0, 0, 0]], [s[0, 0, 0, 1]], color="k", marker="o", zorder=5)
+  _labels(ax, size)
   ax.set_title(title or "skills (deterministic), skill-space trajectories")
   ax.legend(fontsize=6, loc="best")
   fig.tight_layout()
@@ -162,13 +176,14 @@ def plot_plans(result: dict, goals, path, radius: float) -> None:
   for g in range(goals.shape[0]):
     c = cmap(g / goals.shape[0])
     p, r = result["planned"]["s"][g], result["prior_skills"]["s"][g]
-    ax.plot(r[:, 0], r[:, 1], color="0.8", lw=0.8, label="a prior skill per replanning" if g == 0 else None)
-    ax.plot(p[:, 0], p[:, 1], color=c, lw=1.3, label="planned (MPC over skills)" if g == 0 else None)
-    ax.plot(goals[g, 0], goals[g, 1], "x", color=c, ms=8)
-    ax.add_patch(plt.Circle(goals[g, :2], radius, fill=False, color=c, lw=0.6, ls="--"))
-  ax.set_aspect("equal", adjustable="datalim")
-  ax.set_xlabel("skill space [0]")
-  ax.set_ylabel("skill space [1]")
+    ax.plot(*_xy(r), color="0.8", lw=0.8, label="a prior skill per replanning" if g == 0 else None)
+    ax.plot(*_xy(p), color=c, lw=1.3, label="planned (MPC over skills)" if g == 0 else None)
+    if goals.shape[1] > 1:
+      ax.plot(goals[g, 0], goals[g, 1], "x", color=c, ms=8)
+      ax.add_patch(plt.Circle(goals[g, :2], radius, fill=False, color=c, lw=0.6, ls="--"))
+    else:
+      ax.axhspan(goals[g, 0] - radius, goals[g, 0] + radius, color=c, alpha=0.15)
+  _labels(ax, goals.shape[1])
   ax.set_title("goal reaching with learnt skills")
   ax.legend(fontsize=7, loc="best")
   fig.tight_layout()

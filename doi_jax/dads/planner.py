@@ -16,6 +16,7 @@ Shapes: G goals, H horizon, N candidates, Z skill size, S skill-space size, P = 
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import jax
@@ -28,11 +29,16 @@ from doi_jax.errors import UserError
 def validate(pcfg: PlanConfig, episode_length: int) -> None:
   for f in ("horizon", "primitive_steps", "candidates", "refine_steps"):
     if getattr(pcfg, f) < 1:
-      raise UserError(f"plan.{f} must be >= 1 (got {getattr(pcfg, f)})")
+      raise UserError(f"--{f.replace('_', '-')} must be >= 1 (got {getattr(pcfg, f)})")
   if pcfg.primitive_steps > episode_length:
-    raise UserError(f"plan.primitive_steps={pcfg.primitive_steps} is longer than an episode ({episode_length} steps)")
-  if not 0 < pcfg.smoothing <= 1 or pcfg.init_std < 0 or pcfg.mppi_gamma < 0:
-    raise UserError("plan.smoothing must lie in (0, 1], plan.init_std and plan.mppi_gamma must be >= 0")
+    raise UserError(f"--primitive-steps {pcfg.primitive_steps} is longer than the run's episodes ({episode_length} "
+                    "steps)")
+  if not 0 < pcfg.smoothing <= 1:
+    raise UserError(f"--smoothing must lie in (0, 1] (got {pcfg.smoothing})")
+  for f in ("init_std", "mppi_gamma"):
+    v = getattr(pcfg, f)
+    if not (math.isfinite(v) and v >= 0):
+      raise UserError(f"--{f.replace('_', '-')} must be a finite number >= 0 (got {v})")
 
 
 def predicted_return(skills, s0, plans, goal, primitive_steps: int):

@@ -58,11 +58,14 @@ def make_env(cfg: DadsConfig):
   import envs
   fields = envs.config_fields(cfg.env)
   kwargs = {} if fields is not None and "episode_length" not in fields else {"episode_length": cfg.episode_length}
-  return envs.make(cfg.env, **kwargs, **env_kwargs(cfg))
+  try:
+    return envs.make(cfg.env, **kwargs, **env_kwargs(cfg))
+  except (TypeError, ValueError) as e:  # a field of the wrong type, caught by the env's own config
+    raise UserError(f"env {cfg.env!r} with dads.env_kwargs {cfg.env_kwargs!r}: {e}") from None
 
 
 def validate(cfg: DadsConfig, env=None) -> None:
-  """UserError naming the first bad field."""
+  """UserError naming the first bad field (with `env`: also the fields that depend on it)."""
   positive = ("episode_length", "skill_dim", "num_envs", "steps_per_iteration", "num_iterations", "buffer_size",
               "num_components", "dynamics_batch", "prior_samples", "sac_batch", "log_every", "checkpoint_every")
   for f in positive:
@@ -71,6 +74,19 @@ def validate(cfg: DadsConfig, env=None) -> None:
   for f in ("warmup_iterations", "dynamics_steps", "sac_steps"):
     if getattr(cfg, f) < 0:
       raise UserError(f"dads.{f} must be >= 0 (got {getattr(cfg, f)})")
+  if cfg.warmup_iterations >= cfg.num_iterations:
+    raise UserError(f"dads.warmup_iterations={cfg.warmup_iterations} leaves no training iteration of "
+                    f"dads.num_iterations={cfg.num_iterations}")
+  for f in ("hidden_sizes", "dynamics_hidden"):
+    if any(h < 1 for h in getattr(cfg, f)):
+      raise UserError(f"dads.{f}: every layer needs >= 1 unit (got {list(getattr(cfg, f))})")
+  for f in ("learning_rate", "dynamics_lr", "alpha"):
+    if not (math.isfinite(getattr(cfg, f)) and getattr(cfg, f) > 0):
+      raise UserError(f"dads.{f} must be a finite number > 0 (got {getattr(cfg, f)})")
+  if not (math.isfinite(cfg.is_clip) and cfg.is_clip >= 1):
+    raise UserError(f"dads.is_clip must be a finite number >= 1 (1: no off-policy correction; got {cfg.is_clip})")
+  if not (math.isfinite(cfg.reward_scale) and cfg.reward_scale >= 0):
+    raise UserError(f"dads.reward_scale must be a finite number >= 0 (got {cfg.reward_scale})")
   if not 0 < cfg.gamma <= 1 or not 0 < cfg.tau <= 1:
     raise UserError(f"dads.gamma and dads.tau must lie in (0, 1] (got {cfg.gamma}, {cfg.tau})")
   if not cfg.skill_space or len(set(cfg.skill_space)) != len(cfg.skill_space) or min(cfg.skill_space) < 0:
@@ -78,6 +94,7 @@ def validate(cfg: DadsConfig, env=None) -> None:
   if cfg.num_envs * cfg.steps_per_iteration > cfg.buffer_size:
     raise UserError(f"dads.buffer_size={cfg.buffer_size} is smaller than one iteration's transitions "
                     f"(num_envs × steps_per_iteration = {cfg.num_envs * cfg.steps_per_iteration})")
+  env_kwargs(cfg)
   if env is not None:
     nq = int(np.shape(jax.eval_shape(env.reset, jax.random.PRNGKey(0)).info["qpos"])[-1])
     if max(cfg.skill_space) >= nq:
@@ -310,11 +327,17 @@ def train(cfg: DadsConfig, out_dir, progress: bool = True, stop_after: int | Non
   record = {"command": "doi dads train", "config": configs.to_dict(cfg)}
   if (out / "config.json").exists():
     before = read_json(out / "config.json")
+    if not isinstance(before, dict) or not isinstance(before.get("config"), dict):
+      raise UserError(f"{out / 'config.json'} is not a `doi dads train` record; use another --out or --force")
+    # a field added to DadsConfig after that run was made counts as its default there
+    defaults = {k: v for k, v in configs.to_dict(DadsConfig()).items() if k not in before["config"]}
+    before = {**before, "config": {**defaults, **before["config"]}}
     diff = runs.config_diff(runs.comparable(record), runs.comparable(before), where=str(out))
     if diff:
       raise UserError(f"{out} holds a run of another config ({'; '.join(diff)}); use another --out or --force")
   if (out / "done.json").exists():
     return read_json(out / "done.json")
+  validate(cfg)
   env = make_env(cfg)
   trainer = Trainer(env, cfg)
   out.mkdir(parents=True, exist_ok=True)
@@ -330,6 +353,7 @@ def train(cfg: DadsConfig, out_dir, progress: bool = True, stop_after: int | Non
   if step is not None:
     print(f"dads: resuming {out} at iteration {it}", flush=True)
   runs.truncate_log(out / "metrics.jsonl", "iteration", it)
+  earlier_s = _last_record(out / "metrics.jsonl").get("wall_s", 0.0)  # the training time of earlier sessions
   steps_per_iter = cfg.num_envs * cfg.steps_per_iteration
   writer, tb = JsonlWriter(out / "metrics.jsonl"), SummaryWriter(str(out / "tb"))
   bar = tqdm(total=cfg.num_iterations, initial=it, desc="dads", unit="it", disable=not progress, dynamic_ncols=True)
@@ -346,7 +370,8 @@ def train(cfg: DadsConfig, out_dir, progress: bool = True, stop_after: int | Non
         it += 1
         if it % cfg.log_every and it != cfg.num_iterations:
           continue
-        rec = {"iteration": it, "env_steps": it * steps_per_iter, "steps_per_s": sps}
+        rec = {"iteration": it, "env_steps": it * steps_per_iter, "steps_per_s": sps,
+               "wall_s": earlier_s + time.perf_counter() - t_start}
         rec.update({k: runs.json_floats(v[i]) for k, v in metrics.items()})
         writer.write(rec)
         for k, v in rec.items():
@@ -356,13 +381,17 @@ def train(cfg: DadsConfig, out_dir, progress: bool = True, stop_after: int | Non
       last = metrics["intrinsic_reward"][-1]
       bar.set_postfix(reward=f"{last:.2f}" if np.isfinite(last) else "warm-up", steps_s=f"{sps:,.0f}")
       if it % cfg.checkpoint_every == 0 or it == cfg.num_iterations:
-        _save_state(ckpt, state, it)
-    pol = runs.Checkpoints(out / "policy", keep=1)
-    try:
-      pol.save(it, jax.device_get(policy_tree(state)))
-    finally:
-      pol.close()
-    done = {"iterations": it, "env_steps": it * steps_per_iter, "train_s": time.perf_counter() - t_start}
+        with runs.deferred_interrupt():
+          _save_state(ckpt, state, it)
+    with runs.deferred_interrupt():
+      pol = runs.Checkpoints(out / "policy", keep=1)
+      try:
+        if pol.latest() != it:  # a run killed after this save and before done.json saved it already
+          pol.save(it, jax.device_get(policy_tree(state)))
+      finally:
+        pol.close()
+    done = {"iterations": it, "env_steps": it * steps_per_iter,
+            "train_s": earlier_s + time.perf_counter() - t_start}
     write_json(out / "done.json", done)
     return done
   finally:
@@ -370,6 +399,15 @@ def train(cfg: DadsConfig, out_dir, progress: bool = True, stop_after: int | Non
     writer.close()
     tb.close()
     ckpt.close()
+
+
+def _last_record(path: Path) -> dict:
+  """The last record of a metrics.jsonl ({} if none)."""
+  import json
+  if not path.exists():
+    return {}
+  lines = [line for line in path.read_text().splitlines() if line.strip()]
+  return json.loads(lines[-1]) if lines else {}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -400,10 +438,15 @@ def load(run_dir, env=None) -> Skills:
   for name in ("config.json", "done.json", "policy"):
     if not (run / name).exists():
       raise UserError(f"{run}: no {name}; is it a finished `doi dads train` run folder?")
-  cfg = configs.from_dict(DadsConfig, read_json(run / "config.json")["config"])
+  rec = read_json(run / "config.json")
+  if not isinstance(rec, dict) or not isinstance(rec.get("config"), dict):
+    raise UserError(f"{run / 'config.json'} is not a `doi dads train` record")
+  cfg = configs.from_dict(DadsConfig, rec["config"])
   trainer = Trainer(env if env is not None else make_env(cfg), cfg)
   abstract = jax.eval_shape(lambda k: policy_tree(trainer.init(k)), jax.random.PRNGKey(0))
   from doi_jax import runs
   with runs.Checkpoints(run / "policy", read_only=True) as ckpt:
+    if ckpt.latest() is None:
+      raise UserError(f"{run / 'policy'}: holds no checkpoint; train the run again (`doi dads train --force`)")
     params = ckpt.restore(ckpt.latest(), abstract)
   return Skills(cfg=cfg, trainer=trainer, params=params)
