@@ -96,8 +96,8 @@ def deferred_interrupt():
   """Holds back Ctrl-C (SIGINT) while the block runs — a checkpoint being written — and raises KeyboardInterrupt
   after it, so that an interrupt never leaves a half-written checkpoint or an orbax traceback. Outside the main
   thread (where no handler can be installed) the block runs as it is."""
-  if threading.current_thread() is not threading.main_thread():
-    yield
+  if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    yield  # no handler can be installed, or Ctrl-C is ignored anyway (a background job)
     return
   got = []
   previous = signal.signal(signal.SIGINT, lambda *_: got.append(True))

@@ -299,3 +299,43 @@ def test_a_run_killed_after_its_policy_was_saved_finishes_and_a_one_dimensional_
   (run / "config.json").write_text(json.dumps(cfg))
   assert cli.main(["dads", "train", "--config", "smoke", "--out", str(run), "--skill-space", "0", "--skill-dim", "1",
                    "--no-progress"]) == 0
+
+
+def test_force_leaves_another_commands_run_alone(tmp_path, capsys):
+  """A DOI run folder (config.json of `doi train`) is not a `doi dads` run: --force refuses to touch it."""
+  run = tmp_path / "doi_run"
+  (run / "checkpoints" / "100").mkdir(parents=True)
+  (run / "config.json").write_text(json.dumps({"command": "doi train", "config": {"outer_steps": 100}}))
+  (run / "eval.json").write_text("{}")
+  before = sorted(str(p.relative_to(run)) for p in run.rglob("*"))
+  assert cli.main(["dads", "train", "--config", "smoke", "--out", str(run), "--force"]) == 2
+  assert "holds the run of another command" in capsys.readouterr().err
+  assert cli.main(["dads", "train", "--config", "smoke", "--out", str(run)]) == 2
+  assert "holds the run of another command" in capsys.readouterr().err
+  assert sorted(str(p.relative_to(run)) for p in run.rglob("*")) == before
+
+
+def test_default_goals_of_a_one_dimensional_skill_space_are_goal_distance_away():
+  from doi_jax.dads import cli as dads_cli
+  g = dads_cli.goals_of(dads_cli.PlanCommand(run="x", cfg=config.PlanConfig(goals=4, goal_distance=2.0)), 1)
+  np.testing.assert_array_equal(g[:, 0], [2.0, -2.0, 2.0, -2.0])
+  g2 = dads_cli.goals_of(dads_cli.PlanCommand(run="x", cfg=config.PlanConfig(goals=4, goal_distance=2.0)), 2)
+  np.testing.assert_allclose(np.linalg.norm(g2, axis=1), 2.0, rtol=1e-6)
+
+
+def test_ctrl_c_waits_for_the_block_and_an_ignored_sigint_stays_ignored():
+  import os
+  import signal
+  from doi_jax import runs
+  done = []
+  with pytest.raises(KeyboardInterrupt):
+    with runs.deferred_interrupt():
+      os.kill(os.getpid(), signal.SIGINT)
+      done.append(True)                     # the block finishes first
+  assert done == [True]
+  previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+  try:
+    with runs.deferred_interrupt():
+      os.kill(os.getpid(), signal.SIGINT)   # ignored, as for a background job: nothing is raised
+  finally:
+    signal.signal(signal.SIGINT, previous)

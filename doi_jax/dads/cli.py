@@ -135,6 +135,31 @@ def _print_eval(rec: dict, run: Path) -> None:
         f"motion over {pe['horizon']} steps → {run / 'eval.json'}, {run / 'skills.png'}")
 
 
+def _check_replaceable(out: Path) -> None:
+  """--force replaces only a `doi dads train` run (or a folder without one)."""
+  from doi_jax.dads.trainer import is_dads_record
+  from doi_jax.fileio import read_json
+  if (out / "config.json").exists():
+    try:
+      rec = read_json(out / "config.json")
+    except UserError:
+      rec = None
+    if not is_dads_record(rec):
+      raise UserError(f"--force: {out} holds the run of another command ({out / 'config.json'} is not a "
+                      "`doi dads train` record); nothing was deleted; use another --out")
+
+
+def _check_fits(tr, cfg) -> None:
+  """Allocates the initial state once (replay buffer included), so that a config too large for the device fails
+  before --force deletes the previous run."""
+  import jax
+  try:
+    jax.block_until_ready(tr.init(jax.random.PRNGKey(cfg.seed)))
+  except (jax.errors.JaxRuntimeError, MemoryError) as e:
+    raise UserError(f"the initial state does not fit (dads.buffer_size={cfg.buffer_size}, dads.hidden_sizes="
+                    f"{list(cfg.hidden_sizes)}): {str(e).splitlines()[0][:200]}; nothing was deleted") from None
+
+
 def train_main(argv) -> int:
   try:
     cmd = configs.parse_command(TrainCommand, NAMED, argv, prog=f"{PROG} train",
@@ -149,8 +174,10 @@ def train_main(argv) -> int:
     raise UserError(f"--out {out}: not a folder")
   # everything is checked, the env's fields too, before --force deletes anything
   trainer.validate(cmd.cfg)
-  trainer.validate(cmd.cfg, trainer.make_env(cmd.cfg))
   if cmd.force:
+    _check_replaceable(out)
+    env = trainer.make_env(cmd.cfg)
+    _check_fits(trainer.Trainer(env, cmd.cfg), cmd.cfg)
     clear_outputs(out)
   done = trainer.train(cmd.cfg, out, progress=cmd.progress)
   print(f"{PROG}: trained {done['iterations']} iterations ({done['env_steps']:,} env steps) in "
@@ -181,11 +208,13 @@ def goals_of(cmd: PlanCommand, size: int) -> np.ndarray:
     return g.astype(np.float32)
   if cmd.cfg.goals < 1 or not (np.isfinite(cmd.cfg.goal_distance) and 0 < cmd.cfg.goal_distance <= 1e6):
     raise UserError(f"--goals must be >= 1 and --goal-distance > 0 (got {cmd.cfg.goals}, {cmd.cfg.goal_distance})")
-  a = np.linspace(0, 2 * np.pi, cmd.cfg.goals, endpoint=False)
   ring = np.zeros((cmd.cfg.goals, size), np.float32)
+  if size == 1:  # a line: the goals alternate between +goal_distance and -goal_distance
+    ring[:, 0] = cmd.cfg.goal_distance * np.where(np.arange(cmd.cfg.goals) % 2, -1.0, 1.0)
+    return ring
+  a = np.linspace(0, 2 * np.pi, cmd.cfg.goals, endpoint=False)
   ring[:, 0] = cmd.cfg.goal_distance * np.cos(a)
-  if size > 1:
-    ring[:, 1] = cmd.cfg.goal_distance * np.sin(a)
+  ring[:, 1] = cmd.cfg.goal_distance * np.sin(a)
   return ring
 
 
@@ -227,7 +256,7 @@ def plan_main(argv) -> int:
   goals = goals_of(cmd, len(skills.cfg.skill_space))
   rec = plan_run(run, cmd.cfg, goals, skills=skills)
   p, b = rec["planned"], rec["prior_skills"]
-  print(f"{PROG}: {len(goals)} goals: planned episodes end {p['final_distance']:.2f} from the goal "
+  print(f"{PROG}: {len(goals)} goal{'s' if len(goals) != 1 else ''}: planned episodes end {p['final_distance']:.2f} from the goal "
         f"({100 * p['success_rate']:.0f} % within {cmd.cfg.success_radius}, {100 * p['reached_rate']:.0f} % pass "
         f"within it); a prior skill per replanning ends {b['final_distance']:.2f} away "
         f"({100 * b['success_rate']:.0f} %, {100 * b['reached_rate']:.0f} %) → {run / 'plan.json'}, {run / 'plan.png'}")

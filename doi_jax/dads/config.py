@@ -19,7 +19,8 @@ class DadsConfig:
   """Off-DADS: SAC on the intrinsic reward of a learnt skill dynamics q(Δs | s, z), both trained off-policy."""
 
   env: str = "point2d"
-  """Environment name of the registry (`envs.make`)."""
+  """Environment name of the registry (`envs.make`): point2d, ant, halfcheetah, walker2d, solo12_locomotion, or one
+  you registered."""
   episode_length: int = 100
   """Steps per episode (passed to the env as `episode_length`)."""
   env_kwargs: str = ""
@@ -69,7 +70,7 @@ class DadsConfig:
   tau: float = 0.005
   """Polyak rate of the target critics."""
   alpha: float = 0.1
-  """Entropy weight (fixed, as DADS; see `auto_alpha`)."""
+  """Entropy weight (fixed, as DADS; see --auto-alpha)."""
   auto_alpha: bool = False
   """Tune the entropy weight to the target entropy −action_size instead (SAC v2)."""
   reward_scale: float = 1.0
@@ -106,7 +107,8 @@ class PlanConfig:
   smoothing: float = 0.9
   """Weight of the refined mean against the previous one (DADS's β)."""
   goals: int = 16
-  """Goals (episodes) when none are given: evenly spaced on a circle of radius `goal_distance` around the origin."""
+  """Goals (episodes) when --goal gives none: evenly spaced on a circle of radius --goal-distance around the origin
+  (a 1-D skill space: alternately at +goal_distance and -goal_distance)."""
   goal_distance: float = 3.0
   """Distance of those goals from the start (skill-space units, m for x-y)."""
   success_radius: float = 0.5

@@ -30,8 +30,10 @@ def skill_grid(skill_dim: int, count: int, seed: int = 0) -> np.ndarray:
 
 
 def rollouts(skills, zs, episodes: int, seed: int = 0, episode_length: int | None = None) -> dict:
-  """Deterministic rollouts of every skill `zs [K, Z]` from `episodes` reset states, and as many episodes of uniform
-  random actions: {"s": [K, B, T+1, S], "random_s": [B, T+1, S]}."""
+  """Deterministic rollouts of every skill `zs [K, Z]` from `episodes` reset states, and K × episodes episodes of
+  uniform random actions (from the same starts, cycled): {"s": [K, B, T+1, S], "random_s": [K·B, T+1, S]}. An
+  episode that terminates stays where it ended."""
+  from doi_jax.dads.planner import step_until_done
   trainer, env = skills.trainer, skills.trainer.env
   T = int(episode_length or skills.cfg.episode_length)
   zs = jnp.asarray(zs)
@@ -45,21 +47,23 @@ def rollouts(skills, zs, episodes: int, seed: int = 0, episode_length: int | Non
     def skill_episode(z):
       def step(st, _):
         a = skills.act(st.obs, jnp.broadcast_to(z, (episodes, z.shape[0])))
-        st = jax.vmap(env.step)(st, a)
+        st = jax.vmap(lambda s_, a_: step_until_done(env, s_, a_))(st, a)
         return st, trainer.skill_state(st)
       _, traj = jax.lax.scan(step, start, None, length=T)
       return traj
 
     traj = jax.vmap(skill_episode)(zs)                                              # [K, T, B, S]
 
+    many = jax.tree.map(lambda x: jnp.concatenate([x] * K, axis=0), start)          # [K·B]
+
     def rand_step(st, k):
-      a = jax.random.uniform(k, (episodes, env.action_size), minval=-1.0, maxval=1.0)
-      st = jax.vmap(env.step)(st, a)
+      a = jax.random.uniform(k, (K * episodes, env.action_size), minval=-1.0, maxval=1.0)
+      st = jax.vmap(lambda s_, a_: step_until_done(env, s_, a_))(st, a)
       return st, trainer.skill_state(st)
-    _, rtraj = jax.lax.scan(rand_step, start, jax.random.split(k_rand, T))          # [T, B, S]
+    _, rtraj = jax.lax.scan(rand_step, many, jax.random.split(k_rand, T))           # [T, K·B, S]
     s0 = trainer.skill_state(start)                                                 # [B, S]
     s = jnp.concatenate([jnp.broadcast_to(s0, (K, 1) + s0.shape), traj], axis=1)
-    rs = jnp.concatenate([s0[None], rtraj], axis=0)
+    rs = jnp.concatenate([trainer.skill_state(many)[None], rtraj], axis=0)
     return jnp.swapaxes(s, 1, 2), jnp.swapaxes(rs, 0, 1)
 
   s, rs = jax.device_get(go(jax.random.PRNGKey(seed)))

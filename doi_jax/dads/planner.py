@@ -41,6 +41,14 @@ def validate(pcfg: PlanConfig, episode_length: int) -> None:
       raise UserError(f"--{f.replace('_', '-')} must be a finite number >= 0 (got {v})")
 
 
+def step_until_done(env, state, action):
+  """One env step, or none once the episode has ended (a terminating env's state stays where it ended)."""
+  nstate = env.step(state, action)
+  ended = state.done > 0
+  return jax.tree.map(lambda old, new: jnp.where(ended.reshape(ended.shape + (1,) * (new.ndim - ended.ndim)),
+                                                 old, new), state, nstate)
+
+
 def predicted_return(skills, s0, plans, goal, primitive_steps: int):
   """Σ_t −‖ŝ_t − goal‖ of each skill sequence `plans [N, H, Z]` from `s0 [S]`, chaining the skill dynamics: [N]."""
   N, H, _ = plans.shape
@@ -94,7 +102,7 @@ def episode(skills, env, pcfg: PlanConfig, goal, key, episode_length: int, plann
 
     def step(state, _):
       action = skills.act(state.obs[None], z[None])[0]
-      state = env.step(state, action)
+      state = step_until_done(env, state, action)
       return state, trainer.skill_state(state)
 
     state, traj = jax.lax.scan(step, state, None, length=pcfg.primitive_steps)
@@ -105,7 +113,7 @@ def episode(skills, env, pcfg: PlanConfig, goal, key, episode_length: int, plann
   (_, _), (traj, zs) = jax.lax.scan(replan, (state, mean0), (jnp.arange(replans), keys))
   s = jnp.concatenate([s_start[None], traj.reshape((-1,) + s_start.shape)], axis=0)
   return {"s": s, "skills": zs, "final_distance": jnp.linalg.norm(s[-1] - goal),
-          "min_distance": jnp.min(jnp.linalg.norm(s - goal, axis=-1))}
+          "min_distance": jnp.min(jnp.linalg.norm(s[1:] - goal, axis=-1))}   # the start does not count
 
 
 def run(skills, pcfg: PlanConfig, goals, episode_length: int | None = None):

@@ -71,6 +71,9 @@ def validate(cfg: DadsConfig, env=None) -> None:
   for f in positive:
     if getattr(cfg, f) < 1:
       raise UserError(f"dads.{f} must be >= 1 (got {getattr(cfg, f)})")
+  if cfg.episode_length < 2:
+    raise UserError(f"dads.episode_length must be >= 2 (the evaluation predicts at least one step; got "
+                    f"{cfg.episode_length})")
   for f in ("warmup_iterations", "dynamics_steps", "sac_steps"):
     if getattr(cfg, f) < 0:
       raise UserError(f"dads.{f} must be >= 0 (got {getattr(cfg, f)})")
@@ -327,8 +330,9 @@ def train(cfg: DadsConfig, out_dir, progress: bool = True, stop_after: int | Non
   record = {"command": "doi dads train", "config": configs.to_dict(cfg)}
   if (out / "config.json").exists():
     before = read_json(out / "config.json")
-    if not isinstance(before, dict) or not isinstance(before.get("config"), dict):
-      raise UserError(f"{out / 'config.json'} is not a `doi dads train` record; use another --out or --force")
+    if not is_dads_record(before):
+      raise UserError(f"{out} holds the run of another command ({out / 'config.json'} is not a `doi dads train` "
+                      "record); use another --out")
     # a field added to DadsConfig after that run was made counts as its default there
     defaults = {k: v for k, v in configs.to_dict(DadsConfig()).items() if k not in before["config"]}
     before = {**before, "config": {**defaults, **before["config"]}}
@@ -401,6 +405,11 @@ def train(cfg: DadsConfig, out_dir, progress: bool = True, stop_after: int | Non
     ckpt.close()
 
 
+def is_dads_record(rec) -> bool:
+  """Whether a run folder's config.json record was written by `doi dads train`."""
+  return isinstance(rec, dict) and rec.get("command") == "doi dads train" and isinstance(rec.get("config"), dict)
+
+
 def _last_record(path: Path) -> dict:
   """The last record of a metrics.jsonl ({} if none)."""
   import json
@@ -439,8 +448,8 @@ def load(run_dir, env=None) -> Skills:
     if not (run / name).exists():
       raise UserError(f"{run}: no {name}; is it a finished `doi dads train` run folder?")
   rec = read_json(run / "config.json")
-  if not isinstance(rec, dict) or not isinstance(rec.get("config"), dict):
-    raise UserError(f"{run / 'config.json'} is not a `doi dads train` record")
+  if not is_dads_record(rec):
+    raise UserError(f"{run / 'config.json'} is not a `doi dads train` record: {run} holds another command's run")
   cfg = configs.from_dict(DadsConfig, rec["config"])
   trainer = Trainer(env if env is not None else make_env(cfg), cfg)
   abstract = jax.eval_shape(lambda k: policy_tree(trainer.init(k)), jax.random.PRNGKey(0))
