@@ -27,7 +27,8 @@ from doi_jax.fileio import atomic_path  # noqa: E402
 SKILL_COLOURS = plt.get_cmap("tab10")
 
 
-def _save(fig, path: str | os.PathLike) -> Path:
+def save_png(fig, path: str | os.PathLike) -> Path:
+  """Writes `fig` to `path` (PNG) under a temporary name, renames it, and closes the figure."""
   path = Path(path)
   with atomic_path(path, suffix=".png") as tmp:
     fig.savefig(tmp, dpi=120, bbox_inches="tight", format="png")
@@ -76,7 +77,7 @@ def eta_distributions(path, eta_by_panel: Mapping[str, np.ndarray], eta_expert: 
   axes[0, 0].set_ylabel("density over offline transitions")
   axes[0, -1].legend(fontsize=8, loc="upper right")
   fig.suptitle("Distribution of the skills' ratios η_z over the offline data D_O")
-  return _save(fig, path)
+  return save_png(fig, path)
 
 
 def _series_axes(ax, xs: np.ndarray, series: Mapping[str, Mapping[str, Sequence[float]]], xlabel: str,
@@ -102,7 +103,7 @@ def versus_epsilon(path, eps: Sequence[float], series: Mapping[str, Mapping[str,
   """Fig. 2b / 3a (and S1). `series`: label → {"mean": [E], optional "lo"/"hi": [E] (error band or bars)}."""
   fig, ax = plt.subplots(figsize=(5.2, 3.8), layout="constrained")
   _series_axes(ax, np.asarray(eps, np.float64), series, xlabel, ylabel, title)
-  return _save(fig, path)
+  return save_png(fig, path)
 
 
 def panels(path, x: Sequence[float], specs: Sequence[tuple[str, str, Mapping[str, Mapping[str, Sequence[float]]]]],
@@ -113,7 +114,7 @@ def panels(path, x: Sequence[float], specs: Sequence[tuple[str, str, Mapping[str
   for ax, (ylabel, ptitle, series) in zip(axes[0], specs):
     _series_axes(ax, xs, series, xlabel, ylabel, ptitle)
   fig.suptitle(title)
-  return _save(fig, path)
+  return save_png(fig, path)
 
 
 def return_and_height_std(path, eps: Sequence[float], return_pct: np.ndarray, height_std: Mapping[str, Sequence],
@@ -154,7 +155,7 @@ def return_and_height_std(path, eps: Sequence[float], return_pct: np.ndarray, he
   a2.set_title(diversity_title + title_suffix)
   a2.set_xticks(x)
   a2.grid(alpha=0.3)
-  return _save(fig, path)
+  return save_png(fig, path)
 
 
 def over_training(path, steps: np.ndarray, values: np.ndarray, titles: Sequence[str], ylabel: str, title: str,
@@ -178,7 +179,7 @@ def over_training(path, steps: np.ndarray, values: np.ndarray, titles: Sequence[
   axes[0, 0].set_ylabel(ylabel)
   axes[0, -1].legend(fontsize=7)
   fig.suptitle(title)
-  return _save(fig, path)
+  return save_png(fig, path)
 
 
 def table(path, header: Sequence[str], rows: Sequence[Sequence[str]], title: str) -> Path:
@@ -190,4 +191,4 @@ def table(path, header: Sequence[str], rows: Sequence[Sequence[str]], title: str
   t.set_fontsize(9)
   t.scale(1.0, 1.3)
   ax.set_title(title)
-  return _save(fig, path)
+  return save_png(fig, path)

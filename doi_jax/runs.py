@@ -10,6 +10,7 @@ agent there):
 - `json_floats(x)`: numbers for a strict-JSON log: NaN and ±inf become null.
 - `config_diff(now, before)`: the fields in which two JSON records differ, as one readable line each; `comparable`
   drops the keys that a resume must ignore (`provenance`: where and with what the run was made).
+- `nonempty_leaves(tree)` / `from_nonempty_leaves(abstract, got)`: a whole training state as orbax can store it.
 - `deferred_interrupt()`: Ctrl-C waits until the block (a checkpoint being written) is done.
 - `with_provenance(record)`: the record plus `provenance` (doi_jax.provenance.provenance(): package version, git
   commit, JAX version, devices).
@@ -76,6 +77,26 @@ class Checkpoints:
 
   def __exit__(self, *exc) -> None:
     self.close()
+
+
+# orbax refuses zero-size arrays, which env states hold (mjx.Data of a model without actuator states); a whole
+# training state is therefore stored as its non-empty leaves, keyed by their index in the flattened tree.
+def nonempty_leaves(tree: Any) -> dict:
+  """{"00000": leaf, ...} of the leaves of `tree` that hold data (what a checkpoint of the whole state saves);
+  arrays or their abstract values (`jax.ShapeDtypeStruct`, as restore targets)."""
+  import jax
+  return {f"{i:05d}": x for i, x in enumerate(jax.tree.leaves(tree)) if np.prod(x.shape)}
+
+
+def from_nonempty_leaves(abstract: Any, got: Mapping[str, Any], empty=None) -> Any:
+  """The tree of `abstract`'s structure from `got` (`nonempty_leaves` of a restored checkpoint); its zero-size
+  leaves are made by `empty(abstract_leaf)` (default: zeros of that shape and dtype)."""
+  import jax
+  import jax.numpy as jnp
+  leaves, treedef = jax.tree.flatten(abstract)
+  empty = empty or (lambda x: jnp.zeros(x.shape, x.dtype))
+  return jax.tree.unflatten(treedef, [got[f"{i:05d}"] if np.prod(x.shape) else empty(x)
+                                      for i, x in enumerate(leaves)])
 
 
 def latest_checkpoint(path: Path, hint: str = "use a fresh --out folder") -> int | None:

@@ -136,11 +136,9 @@ def _labels(ax, size: int) -> None:
 def plot(ro: dict, zs, path, title: str = "") -> None:
   """Skill-space trajectories (first two coordinates) of every skill, coloured by the skill's direction, with the
   random-action episodes in grey; written to `path` (PNG) under a temporary name, then renamed."""
-  import matplotlib
-  matplotlib.use("Agg")
   import matplotlib.pyplot as plt
 
-  from doi_jax.fileio import atomic_path
+  from doi_jax.figures import save_png  # sets the Agg backend
 
   s, rs = ro["s"], ro["random_s"]
   zs = np.asarray(zs)
@@ -161,18 +159,14 @@ def plot(ro: dict, zs, path, title: str = "") -> None:
   ax.set_title(title or "skills (deterministic), skill-space trajectories")
   ax.legend(fontsize=6, loc="best")
   fig.tight_layout()
-  with atomic_path(path, suffix=".tmp.png") as tmp:
-    fig.savefig(tmp, dpi=120)
-  plt.close(fig)
+  save_png(fig, path)
 
 
 def plot_plans(result: dict, goals, path, radius: float) -> None:
   """Planned (coloured) and prior-skill (grey) trajectories toward each goal (crosses, success circles)."""
-  import matplotlib
-  matplotlib.use("Agg")
   import matplotlib.pyplot as plt
 
-  from doi_jax.fileio import atomic_path
+  from doi_jax.figures import save_png  # sets the Agg backend
 
   goals = np.asarray(goals)
   fig, ax = plt.subplots(figsize=(5.2, 5))
@@ -191,6 +185,4 @@ def plot_plans(result: dict, goals, path, radius: float) -> None:
   ax.set_title("goal reaching with learnt skills")
   ax.legend(fontsize=7, loc="best")
   fig.tight_layout()
-  with atomic_path(path, suffix=".tmp.png") as tmp:
-    fig.savefig(tmp, dpi=120)
-  plt.close(fig)
+  save_png(fig, path)

@@ -208,10 +208,10 @@ class Trainer:
     chex.assert_shape(done, (cfg.steps_per_iteration, cfg.num_envs))
     return carry, tr, done
 
-  def dynamics_update(self, state: DadsState, buffer, key):
-    """`dynamics_steps` importance-weighted maximum-likelihood steps of the skill dynamics."""
+  def dynamics_update(self, state: DadsState, buffer):
+    """`dynamics_steps` importance-weighted maximum-likelihood steps of the skill dynamics (the batches come from the
+    buffer state's own key)."""
     cfg = self.cfg
-    del key
 
     def one(carry, _):
       learner, buf = carry
@@ -255,7 +255,7 @@ class Trainer:
   # -- one iteration --
   def iteration(self, state: DadsState):
     cfg = self.cfg
-    key, k_col, k_dyn, k_sac = jax.random.split(state.key, 4)
+    key, k_col, _, k_sac = jax.random.split(state.key, 4)  # 4, not 3: the third key once went unused; runs stay as they were
     env, tr, done = self.collect(state, k_col)
     flat = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), tr)
     buffer = self.buffer.insert_internal(state.buffer, flat)
@@ -267,7 +267,7 @@ class Trainer:
                                     flat["s_next"], prior)
 
     def train(state):
-      dyn, buf, md = self.dynamics_update(state, state.buffer, k_dyn)
+      dyn, buf, md = self.dynamics_update(state, state.buffer)
       state = state.replace(dynamics=dyn, buffer=buf)
       (actor, critic, target, log_alpha, buf), ms = self.sac_update(state, state.buffer, k_sac)
       state = state.replace(actor=actor, critic=critic, target_critic=target, log_alpha=log_alpha, buffer=buf)
@@ -298,18 +298,14 @@ def policy_tree(state: DadsState) -> dict:
 
 
 def _save_state(ckpt, state: DadsState, step: int) -> None:
-  # Env states may hold zero-size arrays (mjx.Data of a model without actuator states), which orbax refuses:
-  # the non-empty leaves are stored by index.
-  tree = {f"{i:05d}": x for i, x in enumerate(jax.tree.leaves(jax.device_get(state))) if np.size(x)}
-  ckpt.save(step, tree)
+  from doi_jax import runs
+  ckpt.save(step, runs.nonempty_leaves(jax.device_get(state)))
 
 
 def _restore_state(ckpt, abstract: DadsState, step: int) -> DadsState:
-  leaves, treedef = jax.tree.flatten(abstract)
-  target = {f"{i:05d}": x for i, x in enumerate(leaves) if math.prod(x.shape)}
-  got = ckpt.restore(step, target)
-  full = [got[f"{i:05d}"] if math.prod(x.shape) else jnp.zeros(x.shape, x.dtype) for i, x in enumerate(leaves)]
-  return jax.tree.unflatten(treedef, [jnp.asarray(x) for x in full])
+  from doi_jax import runs
+  got = ckpt.restore(step, runs.nonempty_leaves(abstract))
+  return jax.tree.map(jnp.asarray, runs.from_nonempty_leaves(abstract, got))
 
 
 def train(cfg: DadsConfig, out_dir, progress: bool = True, stop_after: int | None = None) -> dict:

@@ -4,11 +4,12 @@ training/resume/<iteration> (the whole TrainState, exact resume) and training/re
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+
+from doi_jax import runs
 
 
 def _manager(path: Path, keep, read_only: bool = False):
@@ -60,9 +61,7 @@ class Checkpoints:
   def save_resume(self, state: TrainState, step: int):
     import orbax.checkpoint as ocp
     if step not in self.resume.all_steps():
-      leaves = jax.tree.leaves(state)
-      tree = {f"{i:05d}": x for i, x in enumerate(leaves) if x.size}
-      self.resume.save(step, args=ocp.args.StandardSave(tree))
+      self.resume.save(step, args=ocp.args.StandardSave(runs.nonempty_leaves(state)))
       self.resume.wait_until_finished()
     if step not in self.portable.all_steps():
       self.portable.save(step, args=ocp.args.StandardSave(jax.device_get(learner_tree(state))))
@@ -87,12 +86,9 @@ class Checkpoints:
     step = self.resume.latest_step()
     if step is None:
       return None
-    leaves, treedef = jax.tree.flatten(abstract_state)
-    target = {f"{i:05d}": x for i, x in enumerate(leaves) if math.prod(x.shape)}
-    got = self.resume.restore(step, args=ocp.args.StandardRestore(target))
-    full = [got[f"{i:05d}"] if math.prod(x.shape) else jax.device_put(jnp.zeros(x.shape, x.dtype), x.sharding)
-            for i, x in enumerate(leaves)]
-    return jax.tree.unflatten(treedef, full)
+    got = self.resume.restore(step, args=ocp.args.StandardRestore(runs.nonempty_leaves(abstract_state)))
+    return runs.from_nonempty_leaves(abstract_state, got,
+                                     lambda x: jax.device_put(jnp.zeros(x.shape, x.dtype), x.sharding))
 
   def restore_policy(self, abstract_tree, step: int):
     import orbax.checkpoint as ocp
