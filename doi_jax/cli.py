@@ -63,8 +63,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"doi: error: unknown command {cmd!r}; choose from {', '.join(COMMANDS)}", file=sys.stderr)
     return 2
   try:
-    if cmd in ("collect", "export", "dads") and not any(a in ("-h", "--help") for a in rest):
-      import_mjx_quietly()  # `doi eval` does it once it has chosen MuJoCo's OpenGL backend
+    if cmd in ("collect", "export") and not any(a in ("-h", "--help") for a in rest):
+      import_mjx_quietly()  # `doi eval` and `doi dads` do it once they have chosen MuJoCo's OpenGL backend
     module = importlib.import_module(COMMANDS[cmd][0])
     return int(module.main(rest) or 0)
   except UserError as e:

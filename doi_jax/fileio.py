@@ -80,3 +80,15 @@ class JsonlWriter:
 
   def __exit__(self, *exc) -> None:
     self.close()
+
+
+def replace_folder(new: str | os.PathLike, dest: str | os.PathLike) -> None:
+  """Puts the folder `new` at `dest`; the earlier `dest` (if any) is removed only once `new` is in place."""
+  import shutil
+  new, dest = Path(new), Path(dest)
+  old = dest.with_name(dest.name + ".old")
+  shutil.rmtree(old, ignore_errors=True)
+  if dest.exists():
+    dest.rename(old)
+  new.rename(dest)
+  shutil.rmtree(old, ignore_errors=True)

@@ -8,7 +8,8 @@ gif when the path ends in `.gif`; `doi eval` writes them at the env's control ra
 MuJoCo's renderer needs an OpenGL backend, named by `MUJOCO_GL` before mujoco is first imported: `osmesa` (software,
 Debian package libosmesa6), `egl` (a GPU driver, or Mesa's EGL), or `disabled` (no rendering; everything else in
 mujoco still works). A backend that is named but missing makes `import mujoco` itself fail, so `choose_gl_backend`
-tries each candidate in a separate Python first; `evaluate.main`, `make test` and `make eval` use it.
+tries each candidate in a separate Python first; `set_gl_backend` (used by `doi eval` and `doi dads`), `make test` and
+`make eval` use it.
 """
 
 from __future__ import annotations
@@ -69,6 +70,40 @@ def choose_gl_backend(prefer: Sequence[str] = GL_BACKENDS) -> str:
   return "disabled"
 
 
+def set_gl_backend(log=print) -> str | None:
+  """Chooses MUJOCO_GL for this process before anything imports mujoco (it reads the variable once, at import), and
+  returns it (None where mujoco is imported already: too late to choose).
+
+  A backend whose library is missing makes `import mujoco` itself fail, not just rendering, so each candidate is
+  tried in a separate Python first: egl first with a GPU, osmesa (software) first without; if neither renders,
+  MUJOCO_GL=disabled and everything but rendering still works (`log` says what to install). A MUJOCO_GL set by the
+  user is kept when it works here."""
+  if "mujoco" in sys.modules:
+    return None
+  asked = os.environ.get("MUJOCO_GL", "").strip()
+  if asked and asked.lower() in GL_OFF:
+    return asked
+  if asked:
+    err = gl_error(asked)
+    if err is None:
+      return asked
+    log(f"MUJOCO_GL={asked} does not render here ({err}); MUJOCO_GL=disabled, no videos")
+    os.environ["MUJOCO_GL"] = "disabled"
+    return "disabled"
+  try:
+    import jax
+    gpu = jax.default_backend() == "gpu"
+  except Exception:
+    gpu = False
+  backend = choose_gl_backend(("egl", "osmesa") if gpu else ("osmesa", "egl"))
+  os.environ["MUJOCO_GL"] = backend
+  if backend in GL_BACKENDS:
+    os.environ["PYOPENGL_PLATFORM"] = backend  # mujoco refuses a PYOPENGL_PLATFORM that differs from MUJOCO_GL
+  else:
+    log(f"{GL_HINT}; MUJOCO_GL=disabled, no videos")
+  return backend
+
+
 def label(frames: np.ndarray, text: str) -> np.ndarray:
   """Writes `text` in the top-left corner of every frame of `frames [T, H, W, 3]` (uint8)."""
   from PIL import Image, ImageDraw  # pillow comes with imageio
@@ -99,6 +134,31 @@ def tile(clips: Sequence[np.ndarray], gap: int = 4) -> np.ndarray:
       parts.append(np.full((t, h, gap, 3), 255, np.uint8))
     parts.append(c)
   return np.concatenate(parts, axis=2)
+
+
+def grid(clips: Sequence[np.ndarray], columns: int, gap: int = 4) -> np.ndarray:
+  """Clips `[T, H, W, 3]` tiled row by row, `columns` to a row (the last row padded with white) → one clip."""
+  if columns < 1:
+    raise ValueError(f"grid needs columns >= 1, got {columns}")
+  clips = list(clips)
+  if not clips:
+    raise ValueError("grid needs at least one clip")
+  blank = np.full_like(clips[0], 255)
+  rows = []
+  for r in range(0, len(clips), columns):
+    row = clips[r:r + columns]
+    if rows:
+      row = row + [blank] * (columns - len(row))
+    rows.append(tile(row, gap))
+  if len(rows) == 1:
+    return rows[0]
+  t, _, w, _ = rows[0].shape
+  parts = []
+  for i, row in enumerate(rows):
+    if i:
+      parts.append(np.full((t, gap, w, 3), 255, np.uint8))
+    parts.append(row)
+  return np.concatenate(parts, axis=1)
 
 
 def _even(frames: np.ndarray, block: int = 16) -> np.ndarray:

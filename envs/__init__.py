@@ -322,5 +322,10 @@ def _point_fields() -> tuple[str, ...]:
   return tuple(f.name for f in dataclasses.fields(PointConfig))
 
 
-register("point2d", _make_point, projection=(0, 1), obs_names=("x", "y"), fields=_point_fields,
+def _point_render(qpos, **kw):
+  from envs.point import render_frames
+  return render_frames(qpos, **kw)
+
+
+register("point2d", _make_point, projection=(0, 1), obs_names=("x", "y"), fields=_point_fields, render=_point_render,
          description="a point mass in a walled square (no task reward): `doi dads` in seconds")

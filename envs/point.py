@@ -13,6 +13,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from brax.envs.base import Env, State
 
 from doi_jax.errors import UserError
@@ -60,6 +61,10 @@ class PointMass(Env):
             "base_height": jnp.zeros(()), "projection": pos, "phi": pos}
     return State(pipeline_state=None, obs=pos, reward=jnp.zeros(()), done=done, metrics={}, info=info)
 
+  def render_scene(self) -> dict:
+    """The keyword arguments of `render_frames` that this env's config sets."""
+    return {"bound": self.config.bound}
+
   def reset(self, rng: jax.Array) -> State:
     c = self.config
     pos = jax.random.uniform(rng, (2,), minval=-c.init_noise, maxval=c.init_noise)
@@ -79,3 +84,45 @@ def make(**overrides) -> PointMass:
   if unknown:
     raise UserError(f"env 'point2d': unknown config field(s) {', '.join(unknown)}; accepted: {', '.join(sorted(fields))}")
   return PointMass(PointConfig(**overrides))
+
+
+def render_frames(qpos, height: int = 240, width: int = 320, bound: float | None = None, trail: bool = True,
+                  **_scene) -> np.ndarray:
+  """uint8[T, H, W, 3] top-down frames of the positions qpos [T, 2]: the walled square (grid every 2 m), the path so
+  far and the point. Drawn with PIL, so it needs no OpenGL. bound: the walls' half-width (default PointConfig's);
+  the view is the square ±bound."""
+  from PIL import Image, ImageDraw
+
+  q = np.asarray(qpos, np.float64)
+  if q.ndim != 2 or q.shape[1] != 2:
+    raise ValueError(f"point2d render_frames: qpos must be [T, 2], got shape {q.shape}")
+  b = float(PointConfig.bound if bound is None else bound)
+  side = min(height, width) - 8
+  ox, oy = (width - side) / 2, (height - side) / 2
+
+  def px(p):  # world (x, y) → pixel (column, row); y up
+    return ox + (p[0] + b) / (2 * b) * side, oy + (b - p[1]) / (2 * b) * side
+
+  base = Image.new("RGB", (width, height), (255, 255, 255))
+  d = ImageDraw.Draw(base)
+  for g in np.arange(-np.floor(b / 2) * 2, b + 1e-9, 2.0):
+    (x0, y0), (x1, y1) = px((g, -b)), px((g, b))
+    d.line((x0, y0, x1, y1), fill=(230, 230, 230))
+    (x0, y0), (x1, y1) = px((-b, g)), px((b, g))
+    d.line((x0, y0, x1, y1), fill=(230, 230, 230))
+  (x0, y0), (x1, y1) = px((-b, b)), px((b, -b))
+  d.rectangle((x0, y0, x1, y1), outline=(60, 60, 60), width=2)
+  cx, cy = px((0.0, 0.0))
+  d.line((cx - 4, cy, cx + 4, cy), fill=(120, 120, 120))
+  d.line((cx, cy - 4, cx, cy + 4), fill=(120, 120, 120))
+  pts = [px(p) for p in q]
+  frames = np.empty((len(q), height, width, 3), np.uint8)
+  r = max(3, side // 60)
+  for t, (x, y) in enumerate(pts):
+    im = base.copy()
+    di = ImageDraw.Draw(im)
+    if trail and t:
+      di.line(pts[: t + 1], fill=(40, 110, 200), width=2)
+    di.ellipse((x - r, y - r, x + r, y + r), fill=(220, 60, 30), outline=(0, 0, 0))
+    frames[t] = np.asarray(im)
+  return frames

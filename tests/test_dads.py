@@ -141,6 +141,15 @@ def test_a_resumed_run_ends_as_an_uninterrupted_one_and_a_changed_config_is_refu
   import dataclasses
   with pytest.raises(UserError, match="seed: 0 in .* 1 now"):
     trainer.train(dataclasses.replace(cfg, seed=1), tmp_path / "b", progress=False)
+  # stopped by a time limit: a finished-looking folder that says where it stopped, and that training again continues
+  c = tmp_path / "c"
+  early = trainer.train(cfg, c, progress=False, max_seconds=1e-6)
+  assert early["stopped_by"] == "max_seconds" and 0 < early["iterations"] < cfg.num_iterations
+  assert json.loads((c / "done.json").read_text()) == json.loads(json.dumps(early))
+  assert trainer.load(c).params is not None            # the policy so far is usable (eval, plan)
+  assert trainer.train(cfg, c, progress=False)["iterations"] == cfg.num_iterations
+  assert "stopped_by" not in json.loads((c / "done.json").read_text())
+  chex.assert_trees_all_equal(_params(tmp_path / "a"), _params(c))
 
 
 def test_bad_input_is_refused_with_the_option_named(tmp_path, capsys):
@@ -185,6 +194,27 @@ def test_trained_skills_spread_are_predictable_and_mpc_over_them_reaches_goals(p
   assert plan["planned"]["final_distance"] < 0.4 * plan["prior_skills"]["final_distance"]
   for f in ("skills.png", "plan.png"):
     assert (point_runs["dads"] / f).stat().st_size > 10_000
+  # the videos show the evaluated episodes: one clip per skill of T + 1 frames, the point where the episode ended
+  from doi_jax import video
+  run = point_runs["dads"]
+  assert ev["videos"] == [f"videos/skill{k}.mp4" for k in range(9)] + ["videos/all_skills.mp4"]
+  assert video.count_frames(run / ev["videos"][0]) == 101
+  import warnings
+
+  import imageio.v2 as imageio
+  with warnings.catch_warnings():
+    warnings.filterwarnings("ignore", message="os.fork", category=RuntimeWarning)  # imageio starts ffmpeg
+    reader = imageio.get_reader(run / ev["videos"][0])
+    try:
+      last = np.asarray(reader.get_data(100), np.int32)
+    finally:
+      reader.close()
+  red = (last[..., 0] > 150) & (last[..., 1] < 120) & (last[..., 2] < 100)
+  rows, cols = np.nonzero(red)
+  end = ev["skills"][0]["final_mean"]                 # skill 0 is z = (1, 0)
+  side = 240 - 8                                       # envs.point.render_frames' view of ±12 m
+  assert abs((cols.mean() - (320 - side) / 2) / side * 24 - 12 - end[0]) < 1.0
+  assert abs(12 - (rows.mean() - 4) / side * 24 - end[1]) < 1.0
 
 
 @pytest.mark.slow
@@ -339,3 +369,82 @@ def test_ctrl_c_waits_for_the_block_and_an_ignored_sigint_stays_ignored():
       os.kill(os.getpid(), signal.SIGINT)   # ignored, as for a background job: nothing is raised
   finally:
     signal.signal(signal.SIGINT, previous)
+
+
+def test_point_frames_put_the_point_where_qpos_says_and_need_no_opengl():
+  from envs.point import render_frames
+  q = np.array([[0.0, 0.0], [6.0, 0.0], [-6.0, 6.0]])
+  f = render_frames(q, height=120, width=160, bound=12.0)
+  chex.assert_shape(f, (3, 120, 160, 3))
+  side = 120 - 8
+  for t, (x, y) in enumerate(q):
+    red = (f[t, ..., 0] > 200) & (f[t, ..., 1] < 100)
+    rows, cols = np.nonzero(red)
+    np.testing.assert_allclose([cols.mean(), rows.mean()],
+                               [(160 - side) / 2 + (x + 12) / 24 * side, 4 + (12 - y) / 24 * side], atol=1.0)
+  assert not np.array_equal(f[1], f[2])
+  with pytest.raises(ValueError, match="qpos must be \\[T, 2\\]"):
+    render_frames(np.zeros((4, 3)))
+
+
+def test_video_grid_tiles_rows_and_pads_the_last():
+  from doi_jax import video
+  clips = [np.full((2, 4, 5, 3), k, np.uint8) for k in range(5)]
+  g = video.grid(clips, 3, gap=1)
+  chex.assert_shape(g, (2, 2 * 4 + 1, 3 * 5 + 2, 3))
+  assert g[0, 0, 0, 0] == 0 and g[0, 0, 6, 0] == 1 and g[0, 5, 6, 0] == 4
+  assert g[0, 5, 12, 0] == 255                          # the empty cell of the last row
+  np.testing.assert_array_equal(video.grid(clips[:2], 3, gap=1), video.tile(clips[:2], gap=1))
+
+
+def test_a_failed_video_keeps_the_numbers_and_the_earlier_videos(tmp_path, monkeypatch, capsys):
+  from doi_jax.dads import cli as dcli
+  from doi_jax.dads import evaluate
+  run = tmp_path / "run"
+  assert cli.main(["dads", "train", "--config", "smoke", "--out", str(run), "--no-progress",
+                   "--video-format", "gif", "--render-height", "32", "--render-width", "32"]) == 0
+  before = {p.name: p.read_bytes() for p in (run / "videos").iterdir()}
+  assert len(before) == 10
+
+  def half_then_fail(skills, zs, qpos, folder, *a, **k):
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "skill0.gif").write_bytes(b"half")
+    raise RuntimeError("no OpenGL backend for MuJoCo rendering: install libosmesa6")
+  monkeypatch.setattr(evaluate, "make_videos", half_then_fail)
+  assert cli.main(["dads", "eval", "--run", str(run)]) == 0
+  rec = json.loads((run / "eval.json").read_text())
+  assert rec["videos"] == [] and "libosmesa6" in rec["notes"][0] and "spread" in rec
+  assert {p.name: p.read_bytes() for p in (run / "videos").iterdir()} == before
+  assert not (run / dcli.VIDEO_STAGE).exists()
+  for bad, says in ((["--video-stride", "0"], "--video-stride must be >= 1"),
+                    (["--render-height", "8"], "--render-height and --render-width")):
+    assert cli.main(["dads", "eval", "--run", str(run), *bad]) == 2
+    assert says in capsys.readouterr().err
+  assert cli.main(["dads", "train", "--config", "smoke", "--out", str(tmp_path / "new"), "--max-seconds", "-1"]) == 2
+  assert "--max-seconds must be a number > 0" in capsys.readouterr().err and not (tmp_path / "new").exists()
+
+
+def test_doi_dads_chooses_the_opengl_backend_before_mujoco_is_imported(tmp_path):
+  """MuJoCo reads MUJOCO_GL once, at import: `doi dads train` from a shell without it must choose one before anything
+  imports mujoco, or the robots' videos fail for want of a display."""
+  import os
+  import subprocess
+  import sys
+  probe = (
+      "import sys\n"
+      "from doi_jax import video\n"
+      "choose, called = video.set_gl_backend, []\n"
+      "def checked(log=print):\n"
+      "  assert 'mujoco' not in sys.modules, 'mujoco was imported before MUJOCO_GL was chosen'\n"
+      "  called.append(1)\n"
+      "  return choose(log)\n"
+      "video.set_gl_backend = checked\n"
+      "from doi_jax.cli import main\n"
+      f"rc = main(['dads', 'train', '--config', 'smoke', '--out', {str(tmp_path / 'r')!r}, '--no-progress', "
+      "'--video-format', 'gif', '--render-height', '32', '--render-width', '32'])\n"
+      "assert called, 'set_gl_backend was not called'\n"
+      "sys.exit(rc)\n")
+  env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+  r = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, timeout=600)
+  assert r.returncode == 0, r.stderr[-3000:]
+  assert len(json.loads((tmp_path / "r" / "eval.json").read_text())["videos"]) == 10

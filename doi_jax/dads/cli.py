@@ -1,9 +1,9 @@
 """`doi dads`: online skill discovery with skill dynamics (off-DADS), and planning over the learnt skills.
 
   doi dads train --out DIR [--config default|ant|smoke] [--env NAME] [any DadsConfig field]
-      trains (or resumes) into DIR, then evaluates the skills (eval.json, skills.png)
-  doi dads eval --run DIR [--episodes N] [--skills K] [--prediction-steps N]
-      eval.json and skills.png again (other rollouts)
+      trains (or resumes) into DIR, then evaluates the skills (eval.json, skills.png, videos/)
+  doi dads eval --run DIR [--episodes N] [--skills K] [--prediction-steps N] [--no-video]
+      eval.json, skills.png and videos/ again (other rollouts)
   doi dads plan --run DIR [--goal X Y [X Y ...]] [any PlanConfig field]
       MPC over the skills toward each goal, beside a prior skill per replanning: plan.json, plan.png
 """
@@ -25,8 +25,25 @@ from doi_jax.errors import UserError
 
 PROG = "doi dads"
 OUTPUTS = ("config.json", "metrics.jsonl", "tb", "checkpoints", "policy", "done.json", "eval.json", "skills.png",
-           "plan.json", "plan.png")
+           "videos", "plan.json", "plan.png")
 """Everything `doi dads` writes into a run folder (what --force deletes, and nothing else)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class VideoOptions:
+  """Videos of the evaluated skills (videos/: one clip per skill and all_skills, every skill in one grid)."""
+
+  video: bool = True
+  """Write the videos (`--no-video`: none). point2d draws its frames without OpenGL; the MuJoCo robots need an
+  OpenGL backend (osmesa on a CPU, egl on a GPU), else the numbers are written and eval.json says why no videos."""
+  video_format: Literal["mp4", "gif"] = "mp4"
+  """mp4 (H.264) or gif."""
+  render_height: int = 240
+  """Frame height (pixels)."""
+  render_width: int = 320
+  """Frame width (pixels)."""
+  video_stride: int = 1
+  """Every k-th step becomes a frame (the frame rate divided by k, so the clips still play in real time)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,6 +62,11 @@ class TrainCommand:
   """Show a progress bar (`--no-progress`: none)."""
   episodes: int = 4
   """Episodes per skill of the evaluation at the end."""
+  max_seconds: float | None = None
+  """Stop training after about this many seconds (checked between chunks of iterations) and evaluate what was
+  learnt so far: done.json and eval.json then say at which of dads.num_iterations it stopped, and the same command
+  again (with a larger --max-seconds or without) continues the run from its checkpoint."""
+  videos: Annotated[VideoOptions, tyro.conf.arg(name="")] = VideoOptions()
   cfg: Annotated[DadsConfig, tyro.conf.arg(name="")] = NAMED["default"]
   """Off-DADS hyper-parameters."""
 
@@ -63,6 +85,7 @@ class EvalCommand:
   """Env steps over which the skill dynamics' open-loop prediction is scored (shorter than an episode)."""
   seed: int = 0
   """Rollout seed."""
+  videos: Annotated[VideoOptions, tyro.conf.arg(name="")] = VideoOptions()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,14 +122,31 @@ def clear_outputs(out: Path) -> None:
       p.unlink()
 
 
+VIDEO_STAGE = ".videos-partial"
+
+
+def check_video_options(v: VideoOptions) -> None:
+  if v.render_height < 16 or v.render_width < 16 or v.render_height * v.render_width > 4096 * 4096:
+    raise UserError(f"--render-height and --render-width must be >= 16 and their product <= 4096² (got "
+                    f"{v.render_height}, {v.render_width})")
+  if v.video_stride < 1:
+    raise UserError(f"--video-stride must be >= 1 (got {v.video_stride})")
+
+
+def _log(msg: str) -> None:
+  print(f"{PROG}: {msg}", file=sys.stderr, flush=True)
+
+
 def evaluate_run(run: Path, episodes: int = 4, count: int = 8, prediction_steps: int | None = 10, seed: int = 0,
-                 skills=None) -> dict:
-  """skills.png, then eval.json, of a finished run; returns eval.json's record. prediction_steps None: 10, or one
-  less than an episode where episodes are shorter."""
+                 skills=None, videos: VideoOptions | None = None) -> dict:
+  """skills.png, videos/ (unless `videos.video` is off; None: no videos), then eval.json, of a finished run;
+  returns eval.json's record. prediction_steps None: 10, or one less than an episode where episodes are shorter."""
   from doi_jax.dads import evaluate, trainer
-  from doi_jax.fileio import write_json
+  from doi_jax.fileio import read_json, replace_folder, write_json
   from doi_jax.runs import with_provenance
 
+  if videos is not None:
+    check_video_options(videos)
   skills = skills if skills is not None else trainer.load(run)
   T = skills.cfg.episode_length
   if prediction_steps is None:
@@ -119,20 +159,44 @@ def evaluate_run(run: Path, episodes: int = 4, count: int = 8, prediction_steps:
   zs = evaluate.skill_grid(skills.cfg.skill_dim, count, seed)
   ro = evaluate.rollouts(skills, zs, episodes, seed)
   summary = evaluate.summarise(skills, zs, ro, prediction_steps)
-  record = with_provenance({"run": str(run), "env": skills.cfg.env, "episodes_per_skill": episodes, "seed": seed,
-                            "skill_space_qpos": list(skills.cfg.skill_space), **summary})
-  # the figure first: a failure leaves the previous pair, not a new eval.json beside an old figure
+  done = read_json(run / "done.json")
+  notes = []
+  if done.get("iterations", skills.cfg.num_iterations) < skills.cfg.num_iterations:
+    notes.append(f"training stopped at iteration {done['iterations']} of {skills.cfg.num_iterations} "
+                 f"({done.get('stopped_by', 'early')})")
+  # the figure and the videos first: a failure leaves the previous eval.json, not a new one beside old figures
   evaluate.plot(ro, zs, run / "skills.png", title=f"{skills.cfg.env}: skills (deterministic), {episodes} ep. each")
+  made = []
+  if videos is not None and videos.video:
+    stage = run / VIDEO_STAGE
+    shutil.rmtree(stage, ignore_errors=True)
+    try:
+      made = evaluate.make_videos(skills, zs, ro["qpos"], stage, videos.video_format, videos.render_height,
+                                  videos.render_width, videos.video_stride)
+      replace_folder(stage, run / "videos")
+    except Exception as e:  # no OpenGL backend, or no renderer: the numbers are still written
+      import os
+      made = []
+      msg = (f"no videos ({type(e).__name__}: {str(e).splitlines()[0][:300]}; MUJOCO_GL="
+             f"{os.environ.get('MUJOCO_GL')}); --no-video skips them")
+      _log(msg)
+      notes.append(msg)
+    finally:
+      shutil.rmtree(stage, ignore_errors=True)
+  record = with_provenance({"run": str(run), "env": skills.cfg.env, "episodes_per_skill": episodes, "seed": seed,
+                            "skill_space_qpos": list(skills.cfg.skill_space), "iterations": done.get("iterations"),
+                            **summary, "videos": [f"videos/{m}" for m in made], "notes": notes})
   write_json(run / "eval.json", record)
   return record
 
 
 def _print_eval(rec: dict, run: Path) -> None:
   pe = rec["prediction_error"]
+  vids = f", {len(rec['videos'])} videos in {run / 'videos'}" if rec.get("videos") else ""
   print(f"{PROG}: skills of {run}: episodes end {rec['spread']:.2f} apart on average (random actions: "
         f"{rec['spread_random_actions']:.2f}); displacement {rec['displacement']:.2f} (random actions "
         f"{rec['displacement_random_actions']:.2f}); skill dynamics explains {100 * pe['explained']:.0f} % of the "
-        f"motion over {pe['horizon']} steps → {run / 'eval.json'}, {run / 'skills.png'}")
+        f"motion over {pe['horizon']} steps → {run / 'eval.json'}, {run / 'skills.png'}{vids}")
 
 
 def _check_replaceable(out: Path) -> None:
@@ -169,6 +233,9 @@ def train_main(argv) -> int:
   out = Path(_required(cmd.out, "--out DIR", "the run folder"))
   if cmd.episodes < 1:
     raise UserError(f"--episodes must be >= 1 (got {cmd.episodes})")
+  check_video_options(cmd.videos)
+  if cmd.max_seconds is not None and not (np.isfinite(cmd.max_seconds) and cmd.max_seconds > 0):
+    raise UserError(f"--max-seconds must be a number > 0 (got {cmd.max_seconds})")
   from doi_jax.dads import trainer
   if out.exists() and not out.is_dir():
     raise UserError(f"--out {out}: not a folder")
@@ -179,10 +246,12 @@ def train_main(argv) -> int:
     env = trainer.make_env(cmd.cfg)
     _check_fits(trainer.Trainer(env, cmd.cfg), cmd.cfg)
     clear_outputs(out)
-  done = trainer.train(cmd.cfg, out, progress=cmd.progress)
+  done = trainer.train(cmd.cfg, out, progress=cmd.progress, max_seconds=cmd.max_seconds)
+  stopped = (f", stopped at {done['iterations']} of {cmd.cfg.num_iterations} by --max-seconds (the same command "
+             "continues it)" if done["iterations"] < cmd.cfg.num_iterations else "")
   print(f"{PROG}: trained {done['iterations']} iterations ({done['env_steps']:,} env steps) in "
-        f"{done['train_s']:.0f} s → {out}")
-  _print_eval(evaluate_run(out, episodes=cmd.episodes, prediction_steps=None), out)
+        f"{done['train_s']:.0f} s{stopped} → {out}")
+  _print_eval(evaluate_run(out, episodes=cmd.episodes, prediction_steps=None, videos=cmd.videos), out)
   return 0
 
 
@@ -192,7 +261,7 @@ def eval_main(argv) -> int:
   except SystemExit as e:
     return int(e.code or 0)
   run = Path(_required(cmd.run, "--run DIR", "a finished `doi dads train` folder"))
-  _print_eval(evaluate_run(run, cmd.episodes, cmd.skills, cmd.prediction_steps, cmd.seed), run)
+  _print_eval(evaluate_run(run, cmd.episodes, cmd.skills, cmd.prediction_steps, cmd.seed, videos=cmd.videos), run)
   return 0
 
 
@@ -273,4 +342,10 @@ def main(argv: list[str] | None = None) -> int:
     return 0
   if argv[0] not in SUBCOMMANDS:
     raise UserError(f"unknown sub-command {argv[0]!r} of `doi dads`; choose from {', '.join(SUBCOMMANDS)}")
+  if not any(a in ("-h", "--help") for a in argv):
+    if argv[0] in ("train", "eval") and "--no-video" not in argv:
+      from doi_jax import video
+      video.set_gl_backend(_log)  # before mujoco is imported: it reads MUJOCO_GL once
+    from doi_jax.cli import import_mjx_quietly
+    import_mjx_quietly()
   return SUBCOMMANDS[argv[0]](argv[1:])

@@ -14,6 +14,7 @@ Numbers (all measured in one program, baselines included):
 from __future__ import annotations
 
 from itertools import combinations
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -31,8 +32,8 @@ def skill_grid(skill_dim: int, count: int, seed: int = 0) -> np.ndarray:
 
 def rollouts(skills, zs, episodes: int, seed: int = 0, episode_length: int | None = None) -> dict:
   """Deterministic rollouts of every skill `zs [K, Z]` from `episodes` reset states, and K × episodes episodes of
-  uniform random actions (from the same starts, cycled): {"s": [K, B, T+1, S], "random_s": [K·B, T+1, S]}. An
-  episode that terminates stays where it ended."""
+  uniform random actions (from the same starts, cycled): {"s": [K, B, T+1, S], "random_s": [K·B, T+1, S],
+  "qpos": [K, B, T+1, nq] (the skills' whole poses, for videos)}. An episode that terminates stays where it ended."""
   from doi_jax.dads.planner import step_until_done
   trainer, env = skills.trainer, skills.trainer.env
   T = int(episode_length or skills.cfg.episode_length)
@@ -48,11 +49,11 @@ def rollouts(skills, zs, episodes: int, seed: int = 0, episode_length: int | Non
       def step(st, _):
         a = skills.act(st.obs, jnp.broadcast_to(z, (episodes, z.shape[0])))
         st = jax.vmap(lambda s_, a_: step_until_done(env, s_, a_))(st, a)
-        return st, trainer.skill_state(st)
+        return st, (trainer.skill_state(st), st.info["qpos"])
       _, traj = jax.lax.scan(step, start, None, length=T)
       return traj
 
-    traj = jax.vmap(skill_episode)(zs)                                              # [K, T, B, S]
+    traj, qpos = jax.vmap(skill_episode)(zs)                                        # [K, T, B, S], [K, T, B, nq]
 
     many = jax.tree.map(lambda x: jnp.concatenate([x] * K, axis=0), start)          # [K·B]
 
@@ -61,14 +62,57 @@ def rollouts(skills, zs, episodes: int, seed: int = 0, episode_length: int | Non
       st = jax.vmap(lambda s_, a_: step_until_done(env, s_, a_))(st, a)
       return st, trainer.skill_state(st)
     _, rtraj = jax.lax.scan(rand_step, many, jax.random.split(k_rand, T))           # [T, K·B, S]
-    s0 = trainer.skill_state(start)                                                 # [B, S]
-    s = jnp.concatenate([jnp.broadcast_to(s0, (K, 1) + s0.shape), traj], axis=1)
-    rs = jnp.concatenate([trainer.skill_state(many)[None], rtraj], axis=0)
-    return jnp.swapaxes(s, 1, 2), jnp.swapaxes(rs, 0, 1)
 
-  s, rs = jax.device_get(go(jax.random.PRNGKey(seed)))
+    def with_start(x0, x):                                                          # [B, D], [K, T, B, D]
+      return jnp.swapaxes(jnp.concatenate([jnp.broadcast_to(x0, (K, 1) + x0.shape), x], axis=1), 1, 2)
+    rs = jnp.concatenate([trainer.skill_state(many)[None], rtraj], axis=0)
+    return (with_start(trainer.skill_state(start), traj), jnp.swapaxes(rs, 0, 1),
+            with_start(start.info["qpos"], qpos))
+
+  s, rs, qpos = jax.device_get(go(jax.random.PRNGKey(seed)))
   assert s.shape[:3] == (K, episodes, T + 1)
-  return {"s": np.asarray(s), "random_s": np.asarray(rs)}
+  return {"s": np.asarray(s), "random_s": np.asarray(rs), "qpos": np.asarray(qpos)}
+
+
+def skill_label(z) -> str:
+  """A skill's name in figures and videos: z = (0.71, -0.71) (its first three coordinates)."""
+  z = np.asarray(z)
+  z = np.where(np.abs(z) < 0.005, 0.0, z)  # no "-0.00"
+  return f"z = ({', '.join(f'{v:.2f}' for v in z[:3])}{', ...' if z.size > 3 else ''})"
+
+
+def video_fps(env) -> float:
+  """Frames per second of the videos: the env's control rate, kept within [10, 60] (point2d's step is 1 s)."""
+  dt = float(getattr(env, "dt", 0.02) or 0.02)
+  return float(np.clip(1.0 / dt, 10.0, 60.0))
+
+
+def make_videos(skills, zs, qpos, folder, fmt: str = "mp4", height: int = 240, width: int = 320,
+                stride: int = 1) -> list[str]:
+  """One clip per skill (episode 0 of `qpos [K, B, T+1, nq]`, every `stride`-th step, labelled with its z) and
+  `all_skills`, every skill in one grid, written into `folder`; returns the file names. RuntimeError where the env
+  has no renderer."""
+  import envs
+  from doi_jax import video
+
+  env = skills.trainer.env
+  render = envs.render_fn(skills.cfg.env)
+  if render is None:
+    raise RuntimeError(f"env {skills.cfg.env!r} has no renderer (envs.register(..., render=fn)): no videos")
+  scene = env.render_scene() if hasattr(env, "render_scene") else {}
+  fps = video_fps(env) / stride
+  folder = Path(folder)
+  folder.mkdir(parents=True, exist_ok=True)
+  clips, made = [], []
+  for k, z in enumerate(np.asarray(zs)):
+    clip = video.label(np.asarray(render(np.asarray(qpos[k, 0, ::stride]), height=height, width=width, **scene)),
+                       skill_label(z))
+    video.write_video(folder / f"skill{k}.{fmt}", clip, fps=fps)
+    made.append(f"skill{k}.{fmt}")
+    clips.append(clip)
+  video.write_video(folder / f"all_skills.{fmt}", video.grid(clips, int(np.ceil(np.sqrt(len(clips))))), fps=fps)
+  made.append(f"all_skills.{fmt}")
+  return made
 
 
 def prediction_errors(skills, zs, s, horizon: int) -> dict:
@@ -152,7 +196,7 @@ def plot(ro: dict, zs, path, title: str = "") -> None:
     color = "k" if np.allclose(zs[k], 0) else cmap(angle)
     for b in range(s.shape[1]):
       ax.plot(*_xy(s[k, b]), color=color, lw=1.2,
-              label=f"z = ({', '.join(f'{v:.2f}' for v in zs[k][:3])})" if b == 0 and k < 12 else None)
+              label=skill_label(zs[k]) if b == 0 and k < 12 else None)
   if size > 1:
     ax.scatter([s[0, 0, 0, 0]], [s[0, 0, 0, 1]], color="k", marker="o", zorder=5)
   _labels(ax, size)

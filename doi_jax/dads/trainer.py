@@ -308,12 +308,15 @@ def _restore_state(ckpt, abstract: DadsState, step: int) -> DadsState:
   return jax.tree.map(jnp.asarray, runs.from_nonempty_leaves(abstract, got))
 
 
-def train(cfg: DadsConfig, out_dir, progress: bool = True, stop_after: int | None = None) -> dict:
+def train(cfg: DadsConfig, out_dir, progress: bool = True, stop_after: int | None = None,
+          max_seconds: float | None = None) -> dict:
   """Trains (or resumes) into `out_dir`: config.json, metrics.jsonl, tb/, checkpoints/ (the latest whole state),
   policy/ (the final actor + skill dynamics), done.json. Returns done.json's record.
 
-  A folder of another config is refused (UserError listing the fields that differ). `stop_after`: stop as if
-  interrupted once that many iterations are done (tests)."""
+  A folder of another config is refused (UserError listing the fields that differ). `max_seconds`: once this
+  session has trained that long (checked after each jitted chunk), checkpoint, save the policy so far and write
+  done.json with `stopped_by: "max_seconds"` and the iteration reached; training it again continues from the
+  checkpoint. `stop_after`: stop as if interrupted once that many iterations are done (tests)."""
   from tensorboardX import SummaryWriter
   from tqdm import tqdm
 
@@ -336,7 +339,10 @@ def train(cfg: DadsConfig, out_dir, progress: bool = True, stop_after: int | Non
     if diff:
       raise UserError(f"{out} holds a run of another config ({'; '.join(diff)}); use another --out or --force")
   if (out / "done.json").exists():
-    return read_json(out / "done.json")
+    finished = read_json(out / "done.json")
+    if finished.get("iterations", cfg.num_iterations) >= cfg.num_iterations:
+      return finished
+    # stopped by max_seconds: its checkpoint continues (done.json and policy/ stay until the new ones replace them)
   validate(cfg)
   env = make_env(cfg)
   trainer = Trainer(env, cfg)
@@ -380,9 +386,12 @@ def train(cfg: DadsConfig, out_dir, progress: bool = True, stop_after: int | Non
       bar.update(chunk)
       last = metrics["intrinsic_reward"][-1]
       bar.set_postfix(reward=f"{last:.2f}" if np.isfinite(last) else "warm-up", steps_s=f"{sps:,.0f}")
-      if it % cfg.checkpoint_every == 0 or it == cfg.num_iterations:
+      out_of_time = max_seconds is not None and time.perf_counter() - t_start >= max_seconds
+      if it % cfg.checkpoint_every == 0 or it == cfg.num_iterations or out_of_time:
         with runs.deferred_interrupt():
           _save_state(ckpt, state, it)
+      if out_of_time and it < cfg.num_iterations:
+        break
     with runs.deferred_interrupt():
       pol = runs.Checkpoints(out / "policy", keep=1)
       try:
@@ -392,6 +401,8 @@ def train(cfg: DadsConfig, out_dir, progress: bool = True, stop_after: int | Non
         pol.close()
     done = {"iterations": it, "env_steps": it * steps_per_iter,
             "train_s": earlier_s + time.perf_counter() - t_start}
+    if it < cfg.num_iterations:
+      done.update(num_iterations=cfg.num_iterations, stopped_by="max_seconds")
     write_json(out / "done.json", done)
     return done
   finally:

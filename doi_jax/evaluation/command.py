@@ -22,7 +22,7 @@ from doi_jax.evaluation.inputs import (check_run_dir, data_dir_of, load_ratios, 
 from doi_jax.evaluation.report import make_figures, make_videos, write_report
 from doi_jax.evaluation.run import RunResult, evaluate_run
 from doi_jax.evaluation.summaries import aggregate, json_clean
-from doi_jax.fileio import write_json
+from doi_jax.fileio import replace_folder, write_json
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,50 +108,13 @@ def parse(argv: list[str]) -> EvalConfig:
 
 
 def _set_gl_backend() -> None:
-  """Chooses MUJOCO_GL before anything imports mujoco (it reads the variable once, at import).
-
-  A backend whose library is missing makes `import mujoco` itself fail, not just rendering, so each candidate is
-  tried in a separate Python first (`video.choose_gl_backend`): egl first with a GPU, osmesa (software) first
-  without; if neither renders, MUJOCO_GL=disabled and the numbers are still computed (no videos; the notes say what
-  to install). A MUJOCO_GL set by the user is kept when it works here. Also with --no-video: this sets the variable
-  for the whole process, and a process may run several evaluations (the tests do)."""
-  if "mujoco" in sys.modules:  # too late to choose: this process has its backend already
-    return
-  from doi_jax import video as _video
-  asked = os.environ.get("MUJOCO_GL", "").strip()
-  if asked and asked.lower() in _video.GL_OFF:
-    return
-  if asked:
-    err = _video.gl_error(asked)
-    if err is None:
-      return
-    log(f"MUJOCO_GL={asked} does not render here ({err}); MUJOCO_GL=disabled, no videos")
-    os.environ["MUJOCO_GL"] = "disabled"
-    return
-  try:
-    import jax
-    gpu = jax.default_backend() == "gpu"
-  except Exception:
-    gpu = False
-  backend = _video.choose_gl_backend(("egl", "osmesa") if gpu else ("osmesa", "egl"))
-  os.environ["MUJOCO_GL"] = backend
-  if backend in _video.GL_BACKENDS:
-    os.environ["PYOPENGL_PLATFORM"] = backend  # mujoco refuses a PYOPENGL_PLATFORM that differs from MUJOCO_GL
-  else:
-    log(f"{_video.GL_HINT}; MUJOCO_GL=disabled, no videos")
+  """MUJOCO_GL for this process, chosen before anything imports mujoco (`video.set_gl_backend`). Also with
+  --no-video: a process may run several evaluations (the tests do)."""
+  from doi_jax import video
+  video.set_gl_backend(log)
 
 
 STAGE = ".eval-partial"
-
-
-def _replace_folder(new: Path, dest: Path) -> None:
-  """Puts the folder `new` at `dest`, the earlier `dest` (if any) removed only once `new` is in place."""
-  old = dest.with_name(dest.name + ".old")
-  shutil.rmtree(old, ignore_errors=True)
-  if dest.exists():
-    dest.rename(old)
-  new.rename(dest)
-  shutil.rmtree(old, ignore_errors=True)
 
 
 def _evaluate_group(run: Path, seeds: list[Path], cfg: EvalConfig, data_dir: Path | None
@@ -225,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     report = json_clean(report)
     for name in ("figures", "videos"):
       if (stage / name).is_dir():
-        _replace_folder(stage / name, out_dir / name)
+        replace_folder(stage / name, out_dir / name)
   finally:
     shutil.rmtree(stage, ignore_errors=True)
   write_json(out_dir / "eval.json", report)
