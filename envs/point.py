@@ -87,10 +87,10 @@ def make(**overrides) -> PointMass:
 
 
 def render_frames(qpos, height: int = 240, width: int = 320, bound: float | None = None, trail: bool = True,
-                  **_scene) -> np.ndarray:
+                  goal=None, goal_radius: float | None = None, **_scene) -> np.ndarray:
   """uint8[T, H, W, 3] top-down frames of the positions qpos [T, 2]: the walled square (grid every 2 m), the path so
   far and the point. Drawn with PIL, so it needs no OpenGL. bound: the walls' half-width (default PointConfig's);
-  the view is the square ±bound."""
+  the view is the square ±bound. goal (x, y): a green cross, with a circle of `goal_radius` where given."""
   from PIL import Image, ImageDraw
 
   q = np.asarray(qpos, np.float64)
@@ -115,6 +115,13 @@ def render_frames(qpos, height: int = 240, width: int = 320, bound: float | None
   cx, cy = px((0.0, 0.0))
   d.line((cx - 4, cy, cx + 4, cy), fill=(120, 120, 120))
   d.line((cx, cy - 4, cx, cy + 4), fill=(120, 120, 120))
+  if goal is not None:
+    gx, gy = px(np.asarray(goal, np.float64)[:2])
+    d.line((gx - 6, gy - 6, gx + 6, gy + 6), fill=(0, 150, 0), width=2)
+    d.line((gx - 6, gy + 6, gx + 6, gy - 6), fill=(0, 150, 0), width=2)
+    if goal_radius:
+      rr = goal_radius / (2 * b) * side
+      d.ellipse((gx - rr, gy - rr, gx + rr, gy + rr), outline=(0, 150, 0))
   pts = [px(p) for p in q]
   frames = np.empty((len(q), height, width, 3), np.uint8)
   r = max(3, side // 60)

@@ -215,6 +215,7 @@ def test_trained_skills_spread_are_predictable_and_mpc_over_them_reaches_goals(p
   side = 240 - 8                                       # envs.point.render_frames' view of ±12 m
   assert abs((cols.mean() - (320 - side) / 2) / side * 24 - 12 - end[0]) < 1.0
   assert abs(12 - (rows.mean() - 4) / side * 24 - end[1]) < 1.0
+  assert plan["video"] == "plan.mp4" and video.count_frames(run / "plan.mp4") == 101
 
 
 @pytest.mark.slow
@@ -385,6 +386,10 @@ def test_point_frames_put_the_point_where_qpos_says_and_need_no_opengl():
   assert not np.array_equal(f[1], f[2])
   with pytest.raises(ValueError, match="qpos must be \\[T, 2\\]"):
     render_frames(np.zeros((4, 3)))
+  g = render_frames(q[:1], height=120, width=160, goal=(6.0, 6.0), goal_radius=1.0)[0]
+  rows, cols = np.nonzero((g[..., 1] > 120) & (g[..., 0] < 60) & (g[..., 2] < 60))   # the green cross
+  np.testing.assert_allclose([cols.mean(), rows.mean()],
+                             [(160 - side) / 2 + 18 / 24 * side, 4 + 6 / 24 * side], atol=1.5)
 
 
 def test_video_grid_tiles_rows_and_pads_the_last():

@@ -4,8 +4,8 @@
       trains (or resumes) into DIR, then evaluates the skills (eval.json, skills.png, videos/)
   doi dads eval --run DIR [--episodes N] [--skills K] [--prediction-steps N] [--no-video]
       eval.json, skills.png and videos/ again (other rollouts)
-  doi dads plan --run DIR [--goal X Y [X Y ...]] [any PlanConfig field]
-      MPC over the skills toward each goal, beside a prior skill per replanning: plan.json, plan.png
+  doi dads plan --run DIR [--goal X Y [X Y ...]] [any PlanConfig field] [--no-video]
+      MPC over the skills toward each goal, beside a prior skill per replanning: plan.json, plan.png, plan.mp4
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from doi_jax.errors import UserError
 
 PROG = "doi dads"
 OUTPUTS = ("config.json", "metrics.jsonl", "tb", "checkpoints", "policy", "done.json", "eval.json", "skills.png",
-           "videos", "plan.json", "plan.png")
+           "videos", "plan.json", "plan.png", "plan.mp4", "plan.gif")
 """Everything `doi dads` writes into a run folder (what --force deletes, and nothing else)."""
 
 
@@ -100,6 +100,8 @@ class PlanCommand:
   around the origin."""
   cfg: Annotated[PlanConfig, tyro.conf.arg(name="")] = PlanConfig()
   """Planner hyper-parameters."""
+  videos: Annotated[VideoOptions, tyro.conf.arg(name="")] = VideoOptions()
+  """plan.mp4 (or .gif): the planned episodes toward the first 9 goals in one grid."""
 
 
 def _required(value, option: str, what: str):
@@ -287,12 +289,15 @@ def goals_of(cmd: PlanCommand, size: int) -> np.ndarray:
   return ring
 
 
-def plan_run(run: Path, pcfg: PlanConfig, goals: np.ndarray, skills=None) -> dict:
-  """plan.png, then plan.json, of a finished run; returns plan.json's record."""
+def plan_run(run: Path, pcfg: PlanConfig, goals: np.ndarray, skills=None, videos: VideoOptions | None = None) -> dict:
+  """plan.png, plan.mp4|gif (unless `videos.video` is off; None: no video), then plan.json, of a finished run;
+  returns plan.json's record."""
   from doi_jax.dads import evaluate, planner, trainer
   from doi_jax.fileio import write_json
   from doi_jax.runs import with_provenance
 
+  if videos is not None:
+    check_video_options(videos)
   skills = skills if skills is not None else trainer.load(run)
   if not (np.isfinite(pcfg.success_radius) and pcfg.success_radius > 0):
     raise UserError(f"--success-radius must be a finite number > 0 (got {pcfg.success_radius})")
@@ -306,10 +311,24 @@ def plan_run(run: Path, pcfg: PlanConfig, goals: np.ndarray, skills=None) -> dic
             "reached_rate": float(np.mean(np.asarray(r["min_distance"]) < pcfg.success_radius)),
             "per_goal_final_distance": d.tolist()}
 
+  evaluate.plot_plans(res, goals, run / "plan.png", pcfg.success_radius)
+  notes, made = [], None
+  if videos is not None and videos.video:
+    name = f"plan.{videos.video_format}"
+    try:
+      evaluate.plan_video(skills, res, goals, run / name, pcfg.success_radius, videos)
+      made = name
+      other = run / f"plan.{'gif' if videos.video_format == 'mp4' else 'mp4'}"
+      other.unlink(missing_ok=True)  # an earlier plan's video in the other format
+    except Exception as e:  # no OpenGL backend, or no renderer: the numbers are still written
+      import os
+      msg = (f"no video ({type(e).__name__}: {str(e).splitlines()[0][:300]}; MUJOCO_GL="
+             f"{os.environ.get('MUJOCO_GL')}); --no-video skips it")
+      _log(msg)
+      notes.append(msg)
   record = with_provenance({"run": str(run), "env": skills.cfg.env, "plan": configs.to_dict(pcfg),
                             "goals": goals.tolist(), "planned": stats(res["planned"]),
-                            "prior_skills": stats(res["prior_skills"])})
-  evaluate.plot_plans(res, goals, run / "plan.png", pcfg.success_radius)
+                            "prior_skills": stats(res["prior_skills"]), "video": made, "notes": notes})
   write_json(run / "plan.json", record)
   return record
 
@@ -323,12 +342,13 @@ def plan_main(argv) -> int:
   from doi_jax.dads import trainer
   skills = trainer.load(run)
   goals = goals_of(cmd, len(skills.cfg.skill_space))
-  rec = plan_run(run, cmd.cfg, goals, skills=skills)
+  rec = plan_run(run, cmd.cfg, goals, skills=skills, videos=cmd.videos)
   p, b = rec["planned"], rec["prior_skills"]
   print(f"{PROG}: {len(goals)} goal{'s' if len(goals) != 1 else ''}: planned episodes end {p['final_distance']:.2f} from the goal "
         f"({100 * p['success_rate']:.0f} % within {cmd.cfg.success_radius}, {100 * p['reached_rate']:.0f} % pass "
         f"within it); a prior skill per replanning ends {b['final_distance']:.2f} away "
-        f"({100 * b['success_rate']:.0f} %, {100 * b['reached_rate']:.0f} %) → {run / 'plan.json'}, {run / 'plan.png'}")
+        f"({100 * b['success_rate']:.0f} %, {100 * b['reached_rate']:.0f} %) → {run / 'plan.json'}, {run / 'plan.png'}"
+        + (f", {run / rec['video']}" if rec["video"] else ""))
   return 0
 
 
@@ -343,7 +363,7 @@ def main(argv: list[str] | None = None) -> int:
   if argv[0] not in SUBCOMMANDS:
     raise UserError(f"unknown sub-command {argv[0]!r} of `doi dads`; choose from {', '.join(SUBCOMMANDS)}")
   if not any(a in ("-h", "--help") for a in argv):
-    if argv[0] in ("train", "eval") and "--no-video" not in argv:
+    if "--no-video" not in argv:
       from doi_jax import video
       video.set_gl_backend(_log)  # before mujoco is imported: it reads MUJOCO_GL once
     from doi_jax.cli import import_mjx_quietly

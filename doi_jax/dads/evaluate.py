@@ -87,6 +87,27 @@ def video_fps(env) -> float:
   return float(np.clip(1.0 / dt, 10.0, 60.0))
 
 
+def plan_video(skills, result: dict, goals, path, radius: float, fmt_opts) -> None:
+  """The planned episodes toward the first (up to) 9 goals in one grid, each labelled with its goal (point2d draws
+  the goal and its success circle), written to `path`."""
+  import envs
+  from doi_jax import video
+
+  env = skills.trainer.env
+  render = envs.render_fn(skills.cfg.env)
+  if render is None:
+    raise RuntimeError(f"env {skills.cfg.env!r} has no renderer (envs.register(..., render=fn)): no video")
+  scene = env.render_scene() if hasattr(env, "render_scene") else {}
+  stride = fmt_opts.video_stride
+  goals = np.asarray(goals)
+  clips = []
+  for g in range(min(9, goals.shape[0])):
+    frames = render(np.asarray(result["planned"]["qpos"][g, ::stride]), height=fmt_opts.render_height,
+                    width=fmt_opts.render_width, goal=goals[g], goal_radius=radius, **scene)
+    clips.append(video.label(np.asarray(frames), "goal " + skill_label(goals[g])[4:]))
+  video.write_video(path, video.grid(clips, int(np.ceil(np.sqrt(len(clips))))), fps=video_fps(env) / stride)
+
+
 def make_videos(skills, zs, qpos, folder, fmt: str = "mp4", height: int = 240, width: int = 320,
                 stride: int = 1) -> list[str]:
   """One clip per skill (episode 0 of `qpos [K, B, T+1, nq]`, every `stride`-th step, labelled with its z) and

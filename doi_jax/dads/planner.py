@@ -81,7 +81,8 @@ def refine(skills, pcfg: PlanConfig, s0, goal, mean, key):
 
 def episode(skills, env, pcfg: PlanConfig, goal, key, episode_length: int, planned: bool = True) -> dict[str, Any]:
   """One episode toward `goal [S]`: planned (MPC) or with a prior skill per replanning. Returns the skill-space
-  trajectory `s [T+1, S]` (start included), the skills run `[R, Z]` and the final distance."""
+  trajectory `s [T+1, S]` (start included), the poses `qpos [T+1, nq]` (for videos), the skills run `[R, Z]` and
+  the final distance."""
   trainer = skills.trainer
   Z = skills.cfg.skill_dim
   replans = episode_length // pcfg.primitive_steps
@@ -103,16 +104,18 @@ def episode(skills, env, pcfg: PlanConfig, goal, key, episode_length: int, plann
     def step(state, _):
       action = skills.act(state.obs[None], z[None])[0]
       state = step_until_done(env, state, action)
-      return state, trainer.skill_state(state)
+      return state, (trainer.skill_state(state), state.info["qpos"])
 
     state, traj = jax.lax.scan(step, state, None, length=pcfg.primitive_steps)
     return (state, mean), (traj, z)
 
   mean0 = jnp.zeros((pcfg.horizon, Z))
   keys = jax.random.split(k_plan, replans)
-  (_, _), (traj, zs) = jax.lax.scan(replan, (state, mean0), (jnp.arange(replans), keys))
+  (_, _), ((traj, qtraj), zs) = jax.lax.scan(replan, (state, mean0), (jnp.arange(replans), keys))
   s = jnp.concatenate([s_start[None], traj.reshape((-1,) + s_start.shape)], axis=0)
-  return {"s": s, "skills": zs, "final_distance": jnp.linalg.norm(s[-1] - goal),
+  q0 = state.info["qpos"]
+  qpos = jnp.concatenate([q0[None], qtraj.reshape((-1,) + q0.shape)], axis=0)
+  return {"s": s, "qpos": qpos, "skills": zs, "final_distance": jnp.linalg.norm(s[-1] - goal),
           "min_distance": jnp.min(jnp.linalg.norm(s[1:] - goal, axis=-1))}   # the start does not count
 
 
