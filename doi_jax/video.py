@@ -128,12 +128,19 @@ def tile(clips: Sequence[np.ndarray], gap: int = 4) -> np.ndarray:
   for c in clips:
     if c.shape[:2] != (t, h):
       raise ValueError(f"clips differ in length or height: {c.shape} vs {clips[0].shape}")
+  return _join(clips, 2, gap)
+
+
+def _join(clips: Sequence[np.ndarray], axis: int, gap: int) -> np.ndarray:
+  """Clips [T, H, W, 3] concatenated along `axis` (1: below each other, 2: side by side) with white gaps."""
   parts = []
   for i, c in enumerate(clips):
     if i:
-      parts.append(np.full((t, h, gap, 3), 255, np.uint8))
+      shape = list(c.shape)
+      shape[axis] = gap
+      parts.append(np.full(shape, 255, np.uint8))
     parts.append(c)
-  return np.concatenate(parts, axis=2)
+  return np.concatenate(parts, axis=axis)
 
 
 def grid(clips: Sequence[np.ndarray], columns: int, gap: int = 4) -> np.ndarray:
@@ -150,15 +157,7 @@ def grid(clips: Sequence[np.ndarray], columns: int, gap: int = 4) -> np.ndarray:
     if rows:
       row = row + [blank] * (columns - len(row))
     rows.append(tile(row, gap))
-  if len(rows) == 1:
-    return rows[0]
-  t, _, w, _ = rows[0].shape
-  parts = []
-  for i, row in enumerate(rows):
-    if i:
-      parts.append(np.full((t, gap, w, 3), 255, np.uint8))
-    parts.append(row)
-  return np.concatenate(parts, axis=1)
+  return _join(rows, 1, gap)
 
 
 def _even(frames: np.ndarray, block: int = 16) -> np.ndarray:
