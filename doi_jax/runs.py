@@ -152,6 +152,15 @@ def truncate_log(path: Path, key: str, last: int) -> None:
       tmp.write_text("".join(line + "\n" for line in keep))
 
 
+def tb_writer(path: Path, resumed_at: int | None):
+  """tensorboardX's SummaryWriter on `path` for a run that starts afresh (`resumed_at` None or 0) or resumes after
+  step `resumed_at`. It marks the new event file so that TensorBoard hides what earlier sessions logged after that
+  step (metrics.jsonl is truncated there too): a resumed curve then shows each step once, not the steps between
+  the last checkpoint and the interruption twice."""
+  from tensorboardX import SummaryWriter
+  return SummaryWriter(str(path), purge_step=int(resumed_at) + 1 if resumed_at else 0)
+
+
 def json_floats(x) -> Any:
   """An array or number as JSON numbers (float64 lists), non-finite values (NaN, ±inf) as None: strict JSON."""
   arr = np.asarray(x, np.float64)

@@ -449,7 +449,7 @@ def _fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name, data_di
 
   eps_j, fs_j = jnp.asarray(eps_arr), jnp.asarray(fs_arr)
   writer = JsonlWriter(run_dir / "metrics.jsonl") if is_main else None
-  tb = _tb(run_dir / "tb") if is_main else None
+  tb = _tb(run_dir / "tb", step) if is_main else None
   bar = _bar(cfg.outer_steps, step, progress and is_main)
   try:
     while step < cfg.outer_steps:
@@ -496,12 +496,12 @@ def _fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name, data_di
           "states": states}
 
 
-def _tb(path: Path):
+def _tb(path: Path, resumed_at: int):
   try:
-    from tensorboardX import SummaryWriter
+    import tensorboardX  # noqa: F401
   except ImportError:  # pragma: no cover - pinned dependency
     return None
-  return SummaryWriter(str(path))
+  return runs.tb_writer(path, resumed_at)
 
 
 def _tb_write(tb, rec: dict, eps: np.ndarray, fs: np.ndarray) -> None:

@@ -124,6 +124,18 @@ def test_warmup_iterations_only_collect():
   assert np.isnan(float(m["critic_loss"])) and int(new.iteration) == 1
 
 
+def _events(path):
+  """The events of a TensorBoard event file (TFRecord framing: length, crc, data, crc)."""
+  import struct
+
+  from tensorboardX.proto.event_pb2 import Event
+  data, i = path.read_bytes(), 0
+  while i < len(data):
+    (n,) = struct.unpack("<Q", data[i:i + 8])
+    yield Event.FromString(data[i + 12:i + 12 + n])
+    i += 12 + n + 4
+
+
 def _params(run):
   return jax.device_get(trainer.load(run).params)
 
@@ -138,6 +150,9 @@ def test_a_resumed_run_ends_as_an_uninterrupted_one_and_a_changed_config_is_refu
   chex.assert_trees_all_equal(_params(tmp_path / "a"), _params(tmp_path / "b"))
   logs = [[json.loads(x)["iteration"] for x in open(tmp_path / r / "metrics.jsonl")] for r in "ab"]
   assert logs[0] == logs[1]
+  # the resumed session's event file tells TensorBoard to hide earlier events after the checkpoint (step 2)
+  starts = [[e.step for e in _events(f) if e.HasField("session_log")] for f in sorted((tmp_path / "b" / "tb").iterdir())]
+  assert sorted(starts) == [[0], [3]]
   import dataclasses
   with pytest.raises(UserError, match="seed: 0 in .* 1 now"):
     trainer.train(dataclasses.replace(cfg, seed=1), tmp_path / "b", progress=False)

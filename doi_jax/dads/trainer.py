@@ -317,7 +317,6 @@ def train(cfg: DadsConfig, out_dir, progress: bool = True, stop_after: int | Non
   session has trained that long (checked after each jitted chunk), checkpoint, save the policy so far and write
   done.json with `stopped_by: "max_seconds"` and the iteration reached; training it again continues from the
   checkpoint. `stop_after`: stop as if interrupted once that many iterations are done (tests)."""
-  from tensorboardX import SummaryWriter
   from tqdm import tqdm
 
   from doi_jax import configs, runs
@@ -361,7 +360,7 @@ def train(cfg: DadsConfig, out_dir, progress: bool = True, stop_after: int | Non
   runs.truncate_log(out / "metrics.jsonl", "iteration", it)
   earlier_s = _last_record(out / "metrics.jsonl").get("wall_s", 0.0)  # the training time of earlier sessions
   steps_per_iter = cfg.num_envs * cfg.steps_per_iteration
-  writer, tb = JsonlWriter(out / "metrics.jsonl"), SummaryWriter(str(out / "tb"))
+  writer, tb = JsonlWriter(out / "metrics.jsonl"), runs.tb_writer(out / "tb", it)
   bar = tqdm(total=cfg.num_iterations, initial=it, desc="dads", unit="it", disable=not progress, dynamic_ncols=True)
   t_start = time.perf_counter()
   try:

@@ -326,7 +326,6 @@ def train(env, cfg: DominoConfig, out_dir, progress: bool = True, stop_after: in
   `stop_after`: stop (as if interrupted) once this many iterations are done — for tests.
   Returns the Trainer (its `policy` acts with the saved checkpoints).
   """
-  from tensorboardX import SummaryWriter
   from tqdm import tqdm
   from doi_jax import runs
   from doi_jax.fileio import JsonlWriter, write_json
@@ -361,7 +360,7 @@ def train(env, cfg: DominoConfig, out_dir, progress: bool = True, stop_after: in
     ckpts.save_policy(state, 0)
   steps_per_iter = cfg.num_envs * cfg.unroll_length
   _truncate_log(out / "metrics.jsonl", it)
-  writer, tb = JsonlWriter(out / "metrics.jsonl"), SummaryWriter(str(out / "tb"))
+  writer, tb = JsonlWriter(out / "metrics.jsonl"), runs.tb_writer(out / "tb", it)
   bar = tqdm(total=n_total, initial=it, desc="domino", unit="it", disable=not progress, dynamic_ncols=True)
   try:
     while it < n_total:
