@@ -41,6 +41,7 @@ class EnvSpec:
   render: Callable[..., Any] | None = None
   description: str = ""
   fields: Lazy = None
+  render_needs_gl: bool = True
 
 
 _REGISTRY: dict[str, EnvSpec] = {}
@@ -48,7 +49,7 @@ _REGISTRY: dict[str, EnvSpec] = {}
 
 def register(name: str, factory: Callable[..., Any], *, projection: Lazy = None, disc_projection: Lazy = None,
              obs_names: Lazy = None, render: Callable[..., Any] | None = None, description: str = "", fields: Lazy = None,
-             replace: bool = False) -> EnvSpec:
+             render_needs_gl: bool = True, replace: bool = False) -> EnvSpec:
   """Registers `factory` under `name`, so that `envs.make(name, **overrides)` returns `factory(**overrides)`.
 
   factory: returns a `brax.envs.base.Env` (jit/vmap-able reset and step; `done` 1 on termination or time-out and
@@ -64,6 +65,8 @@ def register(name: str, factory: Callable[..., Any], *, projection: Lazy = None,
     what makes skills differ.
   obs_names: one name per observation entry (or a callable returning them).
   render: `fn(qpos [T, nq], height=240, width=320, **scene) -> uint8[T, H, W, 3]` for videos.
+  render_needs_gl: whether `render` draws with MuJoCo's OpenGL renderer (then the commands choose MUJOCO_GL
+    before mujoco is imported); False for a renderer that draws by itself, as point2d's.
   fields: the override names the factory accepts (or a callable returning them), for `config_fields`; default:
     the factory's keyword parameters (unknown if it takes **kwargs).
   replace: allow replacing an env registered under the same name (otherwise that is a UserError).
@@ -82,7 +85,8 @@ def register(name: str, factory: Callable[..., Any], *, projection: Lazy = None,
                                    else tuple(disc_projection)),
                   obs_names=obs_names if obs_names is None or callable(obs_names) else tuple(obs_names),
                   render=render, description=description,
-                  fields=fields if fields is None or callable(fields) else tuple(fields))
+                  fields=fields if fields is None or callable(fields) else tuple(fields),
+                  render_needs_gl=bool(render_needs_gl))
   proj = None if callable(projection) else _check_projection(name, spec_.projection)
   disc = None if callable(disc_projection) else _check_projection(name, spec_.disc_projection, "disc_projection")
   obs = None if callable(obs_names) else _check_obs_names(name, spec_.obs_names)
@@ -328,4 +332,4 @@ def _point_render(qpos, **kw):
 
 
 register("point2d", _make_point, projection=(0, 1), obs_names=("x", "y"), fields=_point_fields, render=_point_render,
-         description="a point mass in a walled square (no task reward): `doi dads` in seconds")
+         render_needs_gl=False, description="a point mass in a walled square (no task reward): `doi dads` in seconds")

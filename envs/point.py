@@ -90,7 +90,8 @@ def render_frames(qpos, height: int = 240, width: int = 320, bound: float | None
                   goal=None, goal_radius: float | None = None, **_scene) -> np.ndarray:
   """uint8[T, H, W, 3] top-down frames of the positions qpos [T, 2]: the walled square (grid every 2 m), the path so
   far and the point. Drawn with PIL, so it needs no OpenGL. bound: the walls' half-width (default PointConfig's);
-  the view is the square ±bound. goal (x, y): a green cross, with a circle of `goal_radius` where given."""
+  the view is the square ±bound. goal (x, y): a green cross, with a circle of `goal_radius` where given; a goal
+  with one coordinate NaN (a goal on one axis) is a line, with a band of ±goal_radius."""
   from PIL import Image, ImageDraw
 
   q = np.asarray(qpos, np.float64)
@@ -116,12 +117,23 @@ def render_frames(qpos, height: int = 240, width: int = 320, bound: float | None
   d.line((cx - 4, cy, cx + 4, cy), fill=(120, 120, 120))
   d.line((cx, cy - 4, cx, cy + 4), fill=(120, 120, 120))
   if goal is not None:
-    gx, gy = px(np.asarray(goal, np.float64)[:2])
-    d.line((gx - 6, gy - 6, gx + 6, gy + 6), fill=(0, 150, 0), width=2)
-    d.line((gx - 6, gy + 6, gx + 6, gy - 6), fill=(0, 150, 0), width=2)
-    if goal_radius:
-      rr = goal_radius / (2 * b) * side
-      d.ellipse((gx - rr, gy - rr, gx + rr, gy + rr), outline=(0, 150, 0))
+    g = np.asarray(goal, np.float64).reshape(-1)
+    if g.size != 2:
+      raise ValueError(f"point2d render_frames: goal must be (x, y), got {g.tolist()}")
+    rr = (goal_radius or 0.0) / (2 * b) * side
+    green = (0, 150, 0)
+    if np.all(np.isfinite(g)):
+      gx, gy = px(g)
+      d.line((gx - 6, gy - 6, gx + 6, gy + 6), fill=green, width=2)
+      d.line((gx - 6, gy + 6, gx + 6, gy - 6), fill=green, width=2)
+      if rr:
+        d.ellipse((gx - rr, gy - rr, gx + rr, gy + rr), outline=green)
+    elif np.isfinite(g[0]) or np.isfinite(g[1]):
+      axis = 0 if np.isfinite(g[0]) else 1
+      for off in ((-rr, 0.0, rr) if rr else (0.0,)):
+        v = g[axis] + off * (2 * b) / side
+        (x0, y0), (x1, y1) = (px((v, -b)), px((v, b))) if axis == 0 else (px((-b, v)), px((b, v)))
+        d.line((x0, y0, x1, y1), fill=green, width=2 if off == 0.0 else 1)
   pts = [px(p) for p in q]
   frames = np.empty((len(q), height, width, 3), np.uint8)
   r = max(3, side // 60)

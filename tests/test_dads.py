@@ -162,6 +162,12 @@ def test_a_resumed_run_ends_as_an_uninterrupted_one_and_a_changed_config_is_refu
   assert early["stopped_by"] == "max_seconds" and 0 < early["iterations"] < cfg.num_iterations
   assert json.loads((c / "done.json").read_text()) == json.loads(json.dumps(early))
   assert trainer.load(c).params is not None            # the policy so far is usable (eval, plan)
+  import shutil
+  d = tmp_path / "d"                                    # a copy of the stopped run without its checkpoint
+  shutil.copytree(c, d, ignore=shutil.ignore_patterns("checkpoints"))
+  with pytest.raises(UserError, match="holds no checkpoint to continue from"):
+    trainer.train(cfg, d, progress=False)
+  assert json.loads((d / "done.json").read_text())["iterations"] == early["iterations"]
   assert trainer.train(cfg, c, progress=False)["iterations"] == cfg.num_iterations
   assert "stopped_by" not in json.loads((c / "done.json").read_text())
   chex.assert_trees_all_equal(_params(tmp_path / "a"), _params(c))
@@ -339,6 +345,7 @@ def test_a_run_killed_after_its_policy_was_saved_finishes_and_a_one_dimensional_
   assert cli.main(["dads", "plan", "--run", str(run), "--goal", "1.5", "--primitive-steps", "5"]) == 0
   rec = json.loads((run / "plan.json").read_text())
   assert rec["goals"] == [[1.5]] and (run / "plan.png").stat().st_size > 5000
+  assert rec["video"] == "plan.mp4" and rec["notes"] == [] and rec["iterations"] == 6   # the goal drawn as a line
   # a run made before a config field existed resumes / is recognised (the field counts as its default)
   cfg = json.loads((run / "config.json").read_text())
   del cfg["config"]["env_kwargs"]
@@ -405,6 +412,16 @@ def test_point_frames_put_the_point_where_qpos_says_and_need_no_opengl():
   rows, cols = np.nonzero((g[..., 1] > 120) & (g[..., 0] < 60) & (g[..., 2] < 60))   # the green cross
   np.testing.assert_allclose([cols.mean(), rows.mean()],
                              [(160 - side) / 2 + 18 / 24 * side, 4 + 6 / 24 * side], atol=1.5)
+  line = render_frames(q[:1], height=120, width=160, goal=(-6.0, np.nan))[0]           # a goal on the x axis only
+  rows, cols = np.nonzero((line[..., 1] > 120) & (line[..., 0] < 60) & (line[..., 2] < 60))
+  assert abs(cols.mean() - ((160 - side) / 2 + 6 / 24 * side)) < 1.5 and rows.max() - rows.min() > side - 4
+
+
+def test_video_frames_are_every_stride_th_step_and_the_last():
+  from doi_jax.dads.evaluate import frame_steps
+  np.testing.assert_array_equal(frame_steps(101, 7), [0, 7, 14, 21, 28, 35, 42, 49, 56, 63, 70, 77, 84, 91, 98, 100])
+  np.testing.assert_array_equal(frame_steps(101, 2), np.arange(0, 101, 2))
+  np.testing.assert_array_equal(frame_steps(21, 200), [0, 20])
 
 
 def test_video_grid_tiles_rows_and_pads_the_last():
@@ -417,14 +434,13 @@ def test_video_grid_tiles_rows_and_pads_the_last():
   np.testing.assert_array_equal(video.grid(clips[:2], 3, gap=1), video.tile(clips[:2], gap=1))
 
 
-def test_a_failed_video_keeps_the_numbers_and_the_earlier_videos(tmp_path, monkeypatch, capsys):
+def test_a_failed_video_keeps_the_numbers_and_an_interrupted_eval_keeps_the_earlier_outputs(tmp_path, monkeypatch, capsys):
   from doi_jax.dads import cli as dcli
   from doi_jax.dads import evaluate
   run = tmp_path / "run"
   assert cli.main(["dads", "train", "--config", "smoke", "--out", str(run), "--no-progress",
                    "--video-format", "gif", "--render-height", "32", "--render-width", "32"]) == 0
-  before = {p.name: p.read_bytes() for p in (run / "videos").iterdir()}
-  assert len(before) == 10
+  assert len(list((run / "videos").iterdir())) == 10
 
   def half_then_fail(skills, zs, qpos, folder, *a, **k):
     folder.mkdir(parents=True, exist_ok=True)
@@ -434,8 +450,33 @@ def test_a_failed_video_keeps_the_numbers_and_the_earlier_videos(tmp_path, monke
   assert cli.main(["dads", "eval", "--run", str(run)]) == 0
   rec = json.loads((run / "eval.json").read_text())
   assert rec["videos"] == [] and "libosmesa6" in rec["notes"][0] and "spread" in rec
-  assert {p.name: p.read_bytes() for p in (run / "videos").iterdir()} == before
-  assert not (run / dcli.VIDEO_STAGE).exists()
+  assert not (run / "videos").exists()    # the earlier videos showed the earlier rollouts, not these numbers
+  assert not (run / dcli.EVAL_STAGE).exists()
+  monkeypatch.undo()
+  # Ctrl-C while the videos are written: the figure, the videos and eval.json stay those of the earlier call
+  assert cli.main(["dads", "eval", "--run", str(run), "--video-format", "gif", "--render-height", "32",
+                   "--render-width", "32"]) == 0
+  before = {p.relative_to(run): p.read_bytes() for p in run.rglob("*")
+            if p.is_file() and (p.parent.name == "videos" or p.name in ("skills.png", "eval.json"))}
+
+  def interrupted(skills, zs, qpos, folder, *a, **k):
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "skill0.gif").write_bytes(b"half")
+    raise KeyboardInterrupt
+  monkeypatch.setattr(evaluate, "make_videos", interrupted)
+  assert cli.main(["dads", "eval", "--run", str(run), "--skills", "3", "--seed", "4"]) == 130
+  after = {p.relative_to(run): p.read_bytes() for p in run.rglob("*")
+           if p.is_file() and (p.parent.name == "videos" or p.name in ("skills.png", "eval.json"))}
+  assert after == before and not (run / dcli.EVAL_STAGE).exists()
+  monkeypatch.undo()
+  # --no-video: the earlier videos go with the earlier numbers (they would show other skills)
+  assert cli.main(["dads", "eval", "--run", str(run), "--skills", "3", "--no-video"]) == 0
+  assert not (run / "videos").exists() and json.loads((run / "eval.json").read_text())["videos"] == []
+  assert cli.main(["dads", "plan", "--run", str(run), "--goals", "2", "--video-format", "gif", "--render-height",
+                   "32", "--render-width", "32"]) == 0
+  assert (run / "plan.gif").exists()
+  assert cli.main(["dads", "plan", "--run", str(run), "--goals", "2", "--no-video"]) == 0
+  assert not (run / "plan.gif").exists() and json.loads((run / "plan.json").read_text())["video"] is None
   for bad, says in ((["--video-stride", "0"], "--video-stride must be >= 1"),
                     (["--render-height", "8"], "--render-height and --render-width")):
     assert cli.main(["dads", "eval", "--run", str(run), *bad]) == 2
@@ -445,26 +486,35 @@ def test_a_failed_video_keeps_the_numbers_and_the_earlier_videos(tmp_path, monke
 
 
 def test_doi_dads_chooses_the_opengl_backend_before_mujoco_is_imported(tmp_path):
-  """MuJoCo reads MUJOCO_GL once, at import: `doi dads train` from a shell without it must choose one before anything
-  imports mujoco, or the robots' videos fail for want of a display."""
+  """MuJoCo reads MUJOCO_GL once, at import: `doi dads` on a MuJoCo robot, from a shell without it, must choose one
+  before anything imports mujoco, or the robot's videos fail for want of a display. point2d draws its own frames:
+  no OpenGL probe there."""
   import os
   import subprocess
   import sys
-  probe = (
-      "import sys\n"
-      "from doi_jax import video\n"
-      "choose, called = video.set_gl_backend, []\n"
-      "def checked(log=print):\n"
-      "  assert 'mujoco' not in sys.modules, 'mujoco was imported before MUJOCO_GL was chosen'\n"
-      "  called.append(1)\n"
-      "  return choose(log)\n"
-      "video.set_gl_backend = checked\n"
-      "from doi_jax.cli import main\n"
-      f"rc = main(['dads', 'train', '--config', 'smoke', '--out', {str(tmp_path / 'r')!r}, '--no-progress', "
-      "'--video-format', 'gif', '--render-height', '32', '--render-width', '32'])\n"
-      "assert called, 'set_gl_backend was not called'\n"
-      "sys.exit(rc)\n")
-  env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
-  r = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, timeout=600)
-  assert r.returncode == 0, r.stderr[-3000:]
+
+  def probe(args):
+    code = (
+        "import sys\n"
+        "from doi_jax import video\n"
+        "def checked(log=print):\n"
+        "  assert 'mujoco' not in sys.modules, 'mujoco was imported before MUJOCO_GL was chosen'\n"
+        "  print('CHOSEN-BEFORE-MUJOCO')\n"
+        "  sys.exit(0)\n"                                  # the rest of the command is not this test's
+        "video.set_gl_backend = checked\n"
+        "from doi_jax.cli import main\n"
+        f"sys.exit(main({args!r}))\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
+
+  out = str(tmp_path / "r")
+  r = probe(["dads", "train", "--config", "smoke", "--env", "ant", "--out", out, "--no-progress"])
+  assert r.returncode == 0 and "CHOSEN-BEFORE-MUJOCO" in r.stdout, r.stderr[-3000:]
+  r = probe(["dads", "train", "--config", "smoke", "--out", out, "--no-progress", "--video-format", "gif",
+             "--render-height", "32", "--render-width", "32"])
+  assert r.returncode == 0 and "CHOSEN-BEFORE-MUJOCO" not in r.stdout, r.stderr[-3000:]
   assert len(json.loads((tmp_path / "r" / "eval.json").read_text())["videos"]) == 10
+  # eval and plan read the env from the run's config.json
+  (tmp_path / "r" / "config.json").write_text(json.dumps({"config": {"env": "ant"}}))
+  r = probe(["dads", "eval", "--run", out])
+  assert r.returncode == 0 and "CHOSEN-BEFORE-MUJOCO" in r.stdout, r.stderr[-3000:]

@@ -25,7 +25,7 @@ from doi_jax.errors import UserError
 
 PROG = "doi dads"
 OUTPUTS = ("config.json", "metrics.jsonl", "tb", "checkpoints", "policy", "done.json", "eval.json", "skills.png",
-           "videos", "plan.json", "plan.png", "plan.mp4", "plan.gif")
+           "videos", "plan.json", "plan.png", "plan.mp4", "plan.gif", ".eval-partial", ".plan-partial")
 """Everything `doi dads` writes into a run folder (what --force deletes, and nothing else)."""
 
 
@@ -34,8 +34,9 @@ class VideoOptions:
   """Videos of the evaluated skills (videos/: one clip per skill and all_skills, every skill in one grid)."""
 
   video: bool = True
-  """Write the videos (`--no-video`: none). point2d draws its frames without OpenGL; the MuJoCo robots need an
-  OpenGL backend (osmesa on a CPU, egl on a GPU), else the numbers are written and eval.json says why no videos."""
+  """Write the videos (`--no-video`: none, and the earlier ones are removed, as they would not show these numbers).
+  point2d draws its frames without OpenGL; the MuJoCo robots need an OpenGL backend (osmesa on a CPU, egl on a
+  GPU), else the numbers are written and eval.json / plan.json say why there is no video."""
   video_format: Literal["mp4", "gif"] = "mp4"
   """mp4 (H.264) or gif."""
   render_height: int = 240
@@ -43,7 +44,7 @@ class VideoOptions:
   render_width: int = 320
   """Frame width (pixels)."""
   video_stride: int = 1
-  """Every k-th step becomes a frame (the frame rate divided by k, so the clips still play in real time)."""
+  """Every k-th step becomes a frame, and the last step always does (the frame rate is divided by k)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,9 +52,9 @@ class TrainCommand:
   """Train skills online with off-DADS (`--config NAME` picks the defaults of the fields below)."""
 
   out: Annotated[str | None, tyro.conf.arg(metavar="DIR", help_behavior_hint="(required)")] = None
-  """Run folder: config.json, metrics.jsonl, tb/, checkpoints/, policy/, done.json, eval.json, skills.png. An
-  unfinished run of the same config resumes; a finished one is only evaluated again (eval.json and skills.png are
-  replaced)."""
+  """Run folder: config.json, metrics.jsonl, tb/, checkpoints/, policy/, done.json, eval.json, skills.png, videos/.
+  An unfinished run of the same config resumes; a finished one is only evaluated again (eval.json, skills.png and
+  videos/ are replaced)."""
   config: Literal[tuple(NAMED)] = "default"  # type: ignore[valid-type]
   """Named config (`default`: point2d on 2 CPU cores; `ant`: the papers' Ant x-y set-up on a GPU; `smoke`: tests)."""
   force: bool = False
@@ -73,14 +74,15 @@ class TrainCommand:
 
 @dataclasses.dataclass(frozen=True)
 class EvalCommand:
-  """Roll out a finished run's skills: eval.json (spread, displacement, skill-dynamics error) and skills.png."""
+  """Roll out a finished run's skills: eval.json (spread, displacement, skill-dynamics error), skills.png, videos/."""
 
   run: Annotated[str | None, tyro.conf.arg(metavar="DIR", help_behavior_hint="(required)")] = None
-  """A finished `doi dads train` folder (its eval.json and skills.png are replaced)."""
+  """A finished `doi dads train` folder (its eval.json, skills.png and videos/ are replaced)."""
   episodes: int = 4
   """Episodes per skill (from different reset states)."""
   skills: int = 8
-  """Skills evaluated: for 2-D skills this many directions on the unit circle plus z = 0, else prior draws."""
+  """Skills evaluated (1 to 256): for 2-D skills this many directions on the unit circle plus z = 0, else prior
+  draws."""
   prediction_steps: int = 10
   """Env steps over which the skill dynamics' open-loop prediction is scored (shorter than an episode)."""
   seed: int = 0
@@ -124,7 +126,7 @@ def clear_outputs(out: Path) -> None:
       p.unlink()
 
 
-VIDEO_STAGE = ".videos-partial"
+EVAL_STAGE, PLAN_STAGE = ".eval-partial", ".plan-partial"
 
 
 def check_video_options(v: VideoOptions) -> None:
@@ -139,12 +141,52 @@ def _log(msg: str) -> None:
   print(f"{PROG}: {msg}", file=sys.stderr, flush=True)
 
 
+def _no_video_note(e: Exception, what: str) -> str:
+  """The note of eval.json / plan.json where a video could not be made (the error says what to install)."""
+  import os
+  gl = f"; MUJOCO_GL={os.environ.get('MUJOCO_GL')}" if "OpenGL" in str(e) else ""
+  msg = f"no {what} ({type(e).__name__}: {str(e).splitlines()[0][:300]}{gl}); --no-video skips it"
+  _log(msg)
+  return msg
+
+
+def _stopped_note(run: Path, cfg) -> tuple[int | None, list[str]]:
+  """The iteration of the run's policy and, where training stopped early, a note saying so."""
+  from doi_jax.fileio import read_json
+  done = read_json(run / "done.json")
+  it = done.get("iterations")
+  if it is not None and it < cfg.num_iterations:
+    return it, [f"training stopped at iteration {it} of {cfg.num_iterations} ({done.get('stopped_by', 'early')})"]
+  return it, []
+
+
+def _commit(stage: Path, run: Path, files: list[str], folders: list[str], gone: list[str], json_name: str,
+            record: dict) -> None:
+  """Moves the staged `files` and `folders` into `run`, deletes the outputs of an earlier call that this one
+  replaces without a new file (`gone`: e.g. videos after --no-video), then writes `json_name`: all while Ctrl-C
+  waits, so that the figure, the videos and the JSON always come from the same call."""
+  from doi_jax import runs
+  from doi_jax.fileio import replace_folder, write_json
+  with runs.deferred_interrupt():
+    for name in gone:
+      p = run / name
+      if p.is_dir():
+        shutil.rmtree(p)
+      else:
+        p.unlink(missing_ok=True)
+    for name in folders:
+      replace_folder(stage / name, run / name)
+    for name in files:
+      (stage / name).replace(run / name)
+    write_json(run / json_name, record)
+
+
 def evaluate_run(run: Path, episodes: int = 4, count: int = 8, prediction_steps: int | None = 10, seed: int = 0,
                  skills=None, videos: VideoOptions | None = None) -> dict:
-  """skills.png, videos/ (unless `videos.video` is off; None: no videos), then eval.json, of a finished run;
-  returns eval.json's record. prediction_steps None: 10, or one less than an episode where episodes are shorter."""
+  """skills.png, videos/ (unless `videos.video` is off; None: none) and eval.json of a finished run, made in a
+  staging folder and put in place together; returns eval.json's record. prediction_steps None: 10, or one less
+  than an episode where episodes are shorter."""
   from doi_jax.dads import evaluate, trainer
-  from doi_jax.fileio import read_json, replace_folder, write_json
   from doi_jax.runs import with_provenance
 
   if videos is not None:
@@ -156,47 +198,43 @@ def evaluate_run(run: Path, episodes: int = 4, count: int = 8, prediction_steps:
   if episodes < 1 or count < 1 or prediction_steps < 1:
     raise UserError(f"--episodes, --skills and --prediction-steps must be >= 1 (got {episodes}, {count}, "
                     f"{prediction_steps})")
+  if count > 256 or episodes > 1024:
+    raise UserError(f"--skills must be <= 256 and --episodes <= 1024 (got {count}, {episodes})")
   if prediction_steps >= T:
     raise UserError(f"--prediction-steps {prediction_steps} must be shorter than an episode ({T} steps)")
   zs = evaluate.skill_grid(skills.cfg.skill_dim, count, seed)
   ro = evaluate.rollouts(skills, zs, episodes, seed)
   summary = evaluate.summarise(skills, zs, ro, prediction_steps)
-  done = read_json(run / "done.json")
-  notes = []
-  if done.get("iterations", skills.cfg.num_iterations) < skills.cfg.num_iterations:
-    notes.append(f"training stopped at iteration {done['iterations']} of {skills.cfg.num_iterations} "
-                 f"({done.get('stopped_by', 'early')})")
-  # the figure and the videos first: a failure leaves the previous eval.json, not a new one beside old figures
-  evaluate.plot(ro, zs, run / "skills.png", title=f"{skills.cfg.env}: skills (deterministic), {episodes} ep. each")
-  made = []
-  if videos is not None and videos.video:
-    stage = run / VIDEO_STAGE
+  iterations, notes = _stopped_note(run, skills.cfg)
+  stage = run / EVAL_STAGE
+  shutil.rmtree(stage, ignore_errors=True)
+  stage.mkdir()
+  try:
+    evaluate.plot(ro, zs, stage / "skills.png",
+                  title=f"{skills.cfg.env}: skills (deterministic), {episodes} ep. each")
+    made = []
+    if videos is not None and videos.video:
+      try:
+        made = evaluate.make_videos(skills, zs, ro["qpos"], stage / "videos", videos.video_format,
+                                    videos.render_height, videos.render_width, videos.video_stride)
+      except Exception as e:  # no OpenGL backend, or no renderer: the numbers are still written
+        notes.append(_no_video_note(e, "videos"))
+        made = []
+    record = with_provenance({"run": str(run), "env": skills.cfg.env, "episodes_per_skill": episodes, "seed": seed,
+                              "skill_space_qpos": list(skills.cfg.skill_space), "iterations": iterations,
+                              **summary, "videos": [f"videos/{m}" for m in made], "notes": notes})
+    _commit(stage, run, ["skills.png"], ["videos"] if made else [], [] if made else ["videos"], "eval.json", record)
+  finally:
     shutil.rmtree(stage, ignore_errors=True)
-    try:
-      made = evaluate.make_videos(skills, zs, ro["qpos"], stage, videos.video_format, videos.render_height,
-                                  videos.render_width, videos.video_stride)
-      replace_folder(stage, run / "videos")
-    except Exception as e:  # no OpenGL backend, or no renderer: the numbers are still written
-      import os
-      made = []
-      msg = (f"no videos ({type(e).__name__}: {str(e).splitlines()[0][:300]}; MUJOCO_GL="
-             f"{os.environ.get('MUJOCO_GL')}); --no-video skips them")
-      _log(msg)
-      notes.append(msg)
-    finally:
-      shutil.rmtree(stage, ignore_errors=True)
-  record = with_provenance({"run": str(run), "env": skills.cfg.env, "episodes_per_skill": episodes, "seed": seed,
-                            "skill_space_qpos": list(skills.cfg.skill_space), "iterations": done.get("iterations"),
-                            **summary, "videos": [f"videos/{m}" for m in made], "notes": notes})
-  write_json(run / "eval.json", record)
   return record
 
 
 def _print_eval(rec: dict, run: Path) -> None:
   pe = rec["prediction_error"]
   vids = f", {len(rec['videos'])} videos in {run / 'videos'}" if rec.get("videos") else ""
-  print(f"{PROG}: skills of {run}: episodes end {rec['spread']:.2f} apart on average (random actions: "
-        f"{rec['spread_random_actions']:.2f}); displacement {rec['displacement']:.2f} (random actions "
+  spread = ("one skill: no spread" if rec["spread"] is None else
+            f"episodes end {rec['spread']:.2f} apart on average (random actions: {rec['spread_random_actions']:.2f})")
+  print(f"{PROG}: skills of {run}: {spread}; displacement {rec['displacement']:.2f} (random actions "
         f"{rec['displacement_random_actions']:.2f}); skill dynamics explains {100 * pe['explained']:.0f} % of the "
         f"motion over {pe['horizon']} steps → {run / 'eval.json'}, {run / 'skills.png'}{vids}")
 
@@ -226,6 +264,15 @@ def _check_fits(tr, cfg) -> None:
                     f"{list(cfg.hidden_sizes)}): {str(e).splitlines()[0][:200]}; nothing was deleted") from None
 
 
+def _done_iterations(out: Path) -> int | None:
+  """The iterations in `out`'s done.json (None: no readable one)."""
+  from doi_jax.fileio import read_json
+  try:
+    return int(read_json(out / "done.json")["iterations"]) if (out / "done.json").exists() else None
+  except (UserError, KeyError, TypeError, ValueError):
+    return None
+
+
 def train_main(argv) -> int:
   try:
     cmd = configs.parse_command(TrainCommand, NAMED, argv, prog=f"{PROG} train",
@@ -248,11 +295,13 @@ def train_main(argv) -> int:
     env = trainer.make_env(cmd.cfg)
     _check_fits(trainer.Trainer(env, cmd.cfg), cmd.cfg)
     clear_outputs(out)
+  before = _done_iterations(out)
   done = trainer.train(cmd.cfg, out, progress=cmd.progress, max_seconds=cmd.max_seconds)
   stopped = (f", stopped at {done['iterations']} of {cmd.cfg.num_iterations} by --max-seconds (the same command "
              "continues it)" if done["iterations"] < cmd.cfg.num_iterations else "")
-  print(f"{PROG}: trained {done['iterations']} iterations ({done['env_steps']:,} env steps) in "
-        f"{done['train_s']:.0f} s{stopped} → {out}")
+  what = "already trained" if before is not None and before >= cmd.cfg.num_iterations else "trained"
+  print(f"{PROG}: {what}: {done['iterations']} iterations ({done['env_steps']:,} env steps) in "
+        f"{done['train_s']:.0f} s of training{stopped} → {out}")
   _print_eval(evaluate_run(out, episodes=cmd.episodes, prediction_steps=None, videos=cmd.videos), out)
   return 0
 
@@ -290,10 +339,9 @@ def goals_of(cmd: PlanCommand, size: int) -> np.ndarray:
 
 
 def plan_run(run: Path, pcfg: PlanConfig, goals: np.ndarray, skills=None, videos: VideoOptions | None = None) -> dict:
-  """plan.png, plan.mp4|gif (unless `videos.video` is off; None: no video), then plan.json, of a finished run;
-  returns plan.json's record."""
+  """plan.png, plan.mp4|gif (unless `videos.video` is off; None: none) and plan.json of a finished run, made in a
+  staging folder and put in place together; returns plan.json's record."""
   from doi_jax.dads import evaluate, planner, trainer
-  from doi_jax.fileio import write_json
   from doi_jax.runs import with_provenance
 
   if videos is not None:
@@ -311,25 +359,26 @@ def plan_run(run: Path, pcfg: PlanConfig, goals: np.ndarray, skills=None, videos
             "reached_rate": float(np.mean(np.asarray(r["min_distance"]) < pcfg.success_radius)),
             "per_goal_final_distance": d.tolist()}
 
-  evaluate.plot_plans(res, goals, run / "plan.png", pcfg.success_radius)
-  notes, made = [], None
-  if videos is not None and videos.video:
-    name = f"plan.{videos.video_format}"
-    try:
-      evaluate.plan_video(skills, res, goals, run / name, pcfg.success_radius, videos)
-      made = name
-      other = run / f"plan.{'gif' if videos.video_format == 'mp4' else 'mp4'}"
-      other.unlink(missing_ok=True)  # an earlier plan's video in the other format
-    except Exception as e:  # no OpenGL backend, or no renderer: the numbers are still written
-      import os
-      msg = (f"no video ({type(e).__name__}: {str(e).splitlines()[0][:300]}; MUJOCO_GL="
-             f"{os.environ.get('MUJOCO_GL')}); --no-video skips it")
-      _log(msg)
-      notes.append(msg)
-  record = with_provenance({"run": str(run), "env": skills.cfg.env, "plan": configs.to_dict(pcfg),
-                            "goals": goals.tolist(), "planned": stats(res["planned"]),
-                            "prior_skills": stats(res["prior_skills"]), "video": made, "notes": notes})
-  write_json(run / "plan.json", record)
+  iterations, notes = _stopped_note(run, skills.cfg)
+  stage = run / PLAN_STAGE
+  shutil.rmtree(stage, ignore_errors=True)
+  stage.mkdir()
+  try:
+    evaluate.plot_plans(res, goals, stage / "plan.png", pcfg.success_radius)
+    made = None
+    if videos is not None and videos.video:
+      try:
+        evaluate.plan_video(skills, res, goals, stage / f"plan.{videos.video_format}", pcfg.success_radius, videos)
+        made = f"plan.{videos.video_format}"
+      except Exception as e:  # no OpenGL backend, or no renderer: the numbers are still written
+        notes.append(_no_video_note(e, "video"))
+    record = with_provenance({"run": str(run), "env": skills.cfg.env, "iterations": iterations,
+                              "plan": configs.to_dict(pcfg), "goals": goals.tolist(), "planned": stats(res["planned"]),
+                              "prior_skills": stats(res["prior_skills"]), "video": made, "notes": notes})
+    gone = [f for f in ("plan.mp4", "plan.gif") if f != made]  # an earlier plan's video shows other episodes
+    _commit(stage, run, ["plan.png"] + ([made] if made else []), [], gone, "plan.json", record)
+  finally:
+    shutil.rmtree(stage, ignore_errors=True)
   return record
 
 
@@ -352,6 +401,33 @@ def plan_main(argv) -> int:
   return 0
 
 
+def _option(argv, name: str) -> str | None:
+  """The value of `--name VALUE` or `--name=VALUE` in argv (the last one), else None."""
+  value = None
+  for i, a in enumerate(argv):
+    if a == name and i + 1 < len(argv):
+      value = argv[i + 1]
+    elif a.startswith(name + "="):
+      value = a.split("=", 1)[1]
+  return value
+
+
+def _needs_gl(argv) -> bool:
+  """Whether the env of this `doi dads` command renders with MuJoCo's OpenGL (then MUJOCO_GL must be chosen before
+  mujoco is imported). The env comes from the arguments (train) or the run's config.json (eval, plan), without
+  importing it; where it cannot be told, True."""
+  import envs
+  from doi_jax.fileio import read_json
+  try:
+    if argv[0] == "train":
+      env = _option(argv[1:], "--env") or NAMED[_option(argv[1:], "--config") or "default"].env
+    else:
+      env = read_json(Path(_option(argv[1:], "--run") or "") / "config.json")["config"]["env"]
+    return envs.spec(env).render_needs_gl
+  except Exception:  # an unknown env, config or run: the command itself says what is wrong
+    return True
+
+
 SUBCOMMANDS = {"train": train_main, "eval": eval_main, "plan": plan_main}
 
 
@@ -363,7 +439,7 @@ def main(argv: list[str] | None = None) -> int:
   if argv[0] not in SUBCOMMANDS:
     raise UserError(f"unknown sub-command {argv[0]!r} of `doi dads`; choose from {', '.join(SUBCOMMANDS)}")
   if not any(a in ("-h", "--help") for a in argv):
-    if "--no-video" not in argv:
+    if "--no-video" not in argv and _needs_gl(argv):
       from doi_jax import video
       video.set_gl_backend(_log)  # before mujoco is imported: it reads MUJOCO_GL once
     from doi_jax.cli import import_mjx_quietly

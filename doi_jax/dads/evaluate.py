@@ -87,6 +87,12 @@ def video_fps(env) -> float:
   return float(np.clip(1.0 / dt, 10.0, 60.0))
 
 
+def frame_steps(steps: int, stride: int) -> np.ndarray:
+  """The steps of an episode of `steps` states that become video frames: every `stride`-th, and the last."""
+  idx = np.arange(0, steps, stride)
+  return idx if idx[-1] == steps - 1 else np.append(idx, steps - 1)
+
+
 def plan_video(skills, result: dict, goals, path, radius: float, fmt_opts) -> None:
   """The planned episodes toward the first (up to) 9 goals in one grid, each labelled with its goal (point2d draws
   the goal and its success circle), written to `path`."""
@@ -100,10 +106,14 @@ def plan_video(skills, result: dict, goals, path, radius: float, fmt_opts) -> No
   scene = env.render_scene() if hasattr(env, "render_scene") else {}
   stride = fmt_opts.video_stride
   goals = np.asarray(goals)
+  qpos = np.asarray(result["planned"]["qpos"])                                   # [G, T+1, nq]
+  steps = frame_steps(qpos.shape[1], stride)
   clips = []
   for g in range(min(9, goals.shape[0])):
-    frames = render(np.asarray(result["planned"]["qpos"][g, ::stride]), height=fmt_opts.render_height,
-                    width=fmt_opts.render_width, goal=goals[g], goal_radius=radius, **scene)
+    goal_q = np.full(qpos.shape[-1], np.nan)             # the goal in qpos coordinates: NaN off the skill space
+    goal_q[list(skills.cfg.skill_space)] = goals[g]
+    frames = render(qpos[g, steps], height=fmt_opts.render_height, width=fmt_opts.render_width, goal=goal_q,
+                    goal_radius=radius, **scene)
     clips.append(video.label(np.asarray(frames), "goal " + skill_label(goals[g])[4:]))
   video.write_video(path, video.grid(clips, int(np.ceil(np.sqrt(len(clips))))), fps=video_fps(env) / stride)
 
@@ -122,11 +132,12 @@ def make_videos(skills, zs, qpos, folder, fmt: str = "mp4", height: int = 240, w
     raise RuntimeError(f"env {skills.cfg.env!r} has no renderer (envs.register(..., render=fn)): no videos")
   scene = env.render_scene() if hasattr(env, "render_scene") else {}
   fps = video_fps(env) / stride
+  steps = frame_steps(np.shape(qpos)[2], stride)
   folder = Path(folder)
   folder.mkdir(parents=True, exist_ok=True)
   clips, made = [], []
   for k, z in enumerate(np.asarray(zs)):
-    clip = video.label(np.asarray(render(np.asarray(qpos[k, 0, ::stride]), height=height, width=width, **scene)),
+    clip = video.label(np.asarray(render(np.asarray(qpos[k, 0, steps]), height=height, width=width, **scene)),
                        skill_label(z))
     video.write_video(folder / f"skill{k}.{fmt}", clip, fps=fps)
     made.append(f"skill{k}.{fmt}")
@@ -175,8 +186,10 @@ def summarise(skills, zs, ro: dict, horizon: int) -> dict:
   return {
       "skills": [{"z": np.asarray(z).tolist(), "final_mean": f.mean(0).tolist(), "final_std": f.std(0).tolist(),
                   "displacement": float(d.mean())} for z, f, d in zip(np.asarray(zs), final, disp)],
-      "spread": float(np.mean([mean_pairwise_distance(final[:, b]) for b in range(final.shape[1])])),
-      "spread_random_actions": mean_pairwise_distance(rs[:, -1]),
+      # with one skill there are no pairs: no spread (None)
+      "spread": (float(np.mean([mean_pairwise_distance(final[:, b]) for b in range(final.shape[1])]))
+                 if final.shape[0] > 1 else None),
+      "spread_random_actions": mean_pairwise_distance(rs[:, -1]) if rs.shape[0] > 1 else None,
       "displacement": float(disp.mean()),
       "displacement_random_actions": float(rdisp.mean()),
       "prediction_error": prediction_errors(skills, zs, s, horizon),

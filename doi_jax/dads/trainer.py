@@ -337,11 +337,18 @@ def train(cfg: DadsConfig, out_dir, progress: bool = True, stop_after: int | Non
     diff = runs.config_diff(runs.comparable(record), runs.comparable(before), where=str(out))
     if diff:
       raise UserError(f"{out} holds a run of another config ({'; '.join(diff)}); use another --out or --force")
+  stopped = None
   if (out / "done.json").exists():
     finished = read_json(out / "done.json")
     if finished.get("iterations", cfg.num_iterations) >= cfg.num_iterations:
       return finished
     # stopped by max_seconds: its checkpoint continues (done.json and policy/ stay until the new ones replace them)
+    stopped = finished
+    if runs.latest_checkpoint(out / "checkpoints") is None:
+      raise UserError(f"{out}: training stopped at iteration {finished.get('iterations')} of {cfg.num_iterations} "
+                      f"(done.json), and {out / 'checkpoints'} holds no checkpoint to continue from (a copy of the "
+                      "run without it?); nothing was changed. `doi dads eval|plan` work on it as it is; --force "
+                      "trains it again from the start")
   validate(cfg)
   env = make_env(cfg)
   trainer = Trainer(env, cfg)
@@ -359,6 +366,8 @@ def train(cfg: DadsConfig, out_dir, progress: bool = True, stop_after: int | Non
     print(f"dads: resuming {out} at iteration {it}", flush=True)
   runs.truncate_log(out / "metrics.jsonl", "iteration", it)
   earlier_s = _last_record(out / "metrics.jsonl").get("wall_s", 0.0)  # the training time of earlier sessions
+  if stopped is not None and stopped.get("iterations") == it:  # a stop between two logged iterations
+    earlier_s = max(earlier_s, float(stopped.get("train_s", 0.0)))
   steps_per_iter = cfg.num_envs * cfg.steps_per_iteration
   writer, tb = JsonlWriter(out / "metrics.jsonl"), runs.tb_writer(out / "tb", it)
   bar = tqdm(total=cfg.num_iterations, initial=it, desc="dads", unit="it", disable=not progress, dynamic_ncols=True)
