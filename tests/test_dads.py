@@ -168,7 +168,8 @@ def test_a_resumed_run_ends_as_an_uninterrupted_one_and_a_changed_config_is_refu
   with pytest.raises(UserError, match="holds no checkpoint to continue from"):
     trainer.train(cfg, d, progress=False)
   assert json.loads((d / "done.json").read_text())["iterations"] == early["iterations"]
-  assert trainer.train(cfg, c, progress=False)["iterations"] == cfg.num_iterations
+  final = trainer.train(cfg, c, progress=False)
+  assert final["iterations"] == cfg.num_iterations and final["train_s"] >= early["train_s"]
   assert "stopped_by" not in json.loads((c / "done.json").read_text())
   chex.assert_trees_all_equal(_params(tmp_path / "a"), _params(c))
 
