@@ -35,9 +35,36 @@ def fast_settings(mj_model: mujoco.MjModel) -> mujoco.MjModel:
   return m
 
 
+FIXED = "fixed"
+"""The camera name of a still view that frames the whole episode (`fixed_camera`), for any model."""
+
+
+def fixed_camera(mj_model: mujoco.MjModel, qpos: np.ndarray, elevation: float = -50.0,
+                 azimuth: float = 90.0) -> mujoco.MjvCamera:
+  """A still free camera that keeps the root body's whole path [T] in view: it looks at the middle of the path's
+  bounding box, from above at `elevation` degrees, far enough for the box plus a margin of one body size. Where the
+  tracking camera shows the gait, this one shows where the body goes (the direction of a skill)."""
+  data = mujoco.MjData(mj_model)
+  path = np.empty((len(qpos), 3))
+  for t, q in enumerate(qpos):
+    data.qpos[:] = q
+    mujoco.mj_kinematics(mj_model, data)
+    path[t] = data.xpos[1]                                  # body 0 is the world; body 1 the root of the robot
+  lo, hi = path.min(0), path.max(0)
+  cam = mujoco.MjvCamera()
+  cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+  cam.lookat[:] = (lo + hi) / 2
+  cam.lookat[2] = max(cam.lookat[2] - 0.3, 0.0)
+  extent = float(np.max(hi[:2] - lo[:2]))
+  cam.distance = 1.2 * extent + 2.0 * float(mj_model.stat.extent) ** 0.5 + 1.0
+  cam.elevation, cam.azimuth = elevation, azimuth
+  return cam
+
+
 def model_frames(mj_model: mujoco.MjModel, qpos: np.ndarray, height: int = 240, width: int = 320,
                  camera: str | int | None = "track", fast: bool | None = None) -> np.ndarray:
-  """uint8[T, H, W, 3] frames of the poses qpos [T, nq], each after mj_forward, seen from `camera`.
+  """uint8[T, H, W, 3] frames of the poses qpos [T, nq], each after mj_forward, seen from `camera` (a camera of the
+  model by name or id, or "fixed": `fixed_camera`, a still view of the whole episode).
 
   fast: draw with `fast_settings` (None: where `software_rendering()`)."""
   qpos = np.asarray(qpos, np.float64)
@@ -45,6 +72,8 @@ def model_frames(mj_model: mujoco.MjModel, qpos: np.ndarray, height: int = 240, 
     raise ValueError(f"render_frames: qpos must be [T, {mj_model.nq}], got shape {qpos.shape}")
   if software_rendering() if fast is None else fast:
     mj_model = fast_settings(mj_model)
+  if camera == FIXED:
+    camera = fixed_camera(mj_model, qpos)
   data = mujoco.MjData(mj_model)
   frames = np.empty((qpos.shape[0], height, width, 3), np.uint8)
   try:

@@ -519,3 +519,30 @@ def test_doi_dads_chooses_the_opengl_backend_before_mujoco_is_imported(tmp_path)
   (tmp_path / "r" / "config.json").write_text(json.dumps({"config": {"env": "ant"}}))
   r = probe(["dads", "eval", "--run", out])
   assert r.returncode == 0 and "CHOSEN-BEFORE-MUJOCO" in r.stdout, r.stderr[-3000:]
+
+
+@pytest.mark.render
+def test_the_fixed_camera_keeps_the_whole_path_in_view_and_shows_the_direction():
+  """`--camera fixed` (the default of `doi dads` videos) films a robot from one still place: an ant moved along +x
+  ends right of where it started, one moved along −x left of it, and both stay in the frame."""
+  from envs.d4rl import ant
+  m = ant.build_mj_model()
+  q = np.tile(m.qpos0, (12, 1))
+
+  def torso_column(frame, background):
+    moved = np.abs(frame.astype(int) - background.astype(int)).sum(-1) > 60
+    return np.nonzero(moved)[1].mean()
+
+  for sign in (1.0, -1.0):
+    path = q.copy()
+    path[:, 0] = sign * np.linspace(0.0, 3.0, len(q))
+    frames = ant.render_frames(path, height=96, width=128, camera="fixed")
+    chex.assert_shape(frames, (12, 96, 128, 3))
+    # the same still view without the ant: put it far below the floor, out of sight
+    hidden = path[[0, -1]].copy()
+    hidden[:, 2] = -50.0
+    from envs.rendering import fixed_camera, model_frames
+    cam = fixed_camera(m, path)
+    empty = model_frames(m, hidden, 96, 128, camera=cam)
+    start, end = torso_column(frames[0], empty[0]), torso_column(frames[-1], empty[1])
+    assert sign * (end - start) > 20, (sign, start, end)

@@ -45,6 +45,9 @@ class VideoOptions:
   """Frame width (pixels)."""
   video_stride: int = 1
   """Every k-th step becomes a frame, and the last step always does (the frame rate is divided by k)."""
+  camera: Literal["fixed", "track"] = "fixed"
+  """MuJoCo robots: `fixed`, a still view of the whole episode from above (where each skill goes), or `track`, the
+  model's tracking camera (the gait). point2d is always seen from above."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -216,7 +219,7 @@ def evaluate_run(run: Path, episodes: int = 4, count: int = 8, prediction_steps:
     if videos is not None and videos.video:
       try:
         made = evaluate.make_videos(skills, zs, ro["qpos"], stage / "videos", videos.video_format,
-                                    videos.render_height, videos.render_width, videos.video_stride)
+                                    videos.render_height, videos.render_width, videos.video_stride, videos.camera)
       except Exception as e:  # no OpenGL backend, or no renderer: the numbers are still written
         notes.append(_no_video_note(e, "videos"))
         made = []

@@ -87,6 +87,13 @@ def video_fps(env) -> float:
   return float(np.clip(1.0 / dt, 10.0, 60.0))
 
 
+def _scene(env, camera: str) -> dict:
+  """The renderer's keyword arguments: the env's own (`render_scene()`, e.g. point2d's walls) and, unless the
+  renderer's default tracking camera, the camera."""
+  scene = env.render_scene() if hasattr(env, "render_scene") else {}
+  return scene if camera == "track" else {**scene, "camera": camera}
+
+
 def frame_steps(steps: int, stride: int) -> np.ndarray:
   """The steps of an episode of `steps` states that become video frames: every `stride`-th, and the last."""
   idx = np.arange(0, steps, stride)
@@ -103,7 +110,7 @@ def plan_video(skills, result: dict, goals, path, radius: float, fmt_opts) -> No
   render = envs.render_fn(skills.cfg.env)
   if render is None:
     raise RuntimeError(f"env {skills.cfg.env!r} has no renderer (envs.register(..., render=fn)): no video")
-  scene = env.render_scene() if hasattr(env, "render_scene") else {}
+  scene = _scene(env, fmt_opts.camera)
   stride = fmt_opts.video_stride
   goals = np.asarray(goals)
   qpos = np.asarray(result["planned"]["qpos"])                                   # [G, T+1, nq]
@@ -119,7 +126,7 @@ def plan_video(skills, result: dict, goals, path, radius: float, fmt_opts) -> No
 
 
 def make_videos(skills, zs, qpos, folder, fmt: str = "mp4", height: int = 240, width: int = 320,
-                stride: int = 1) -> list[str]:
+                stride: int = 1, camera: str = "track") -> list[str]:
   """One clip per skill (episode 0 of `qpos [K, B, T+1, nq]`, every `stride`-th step, labelled with its z) and
   `all_skills`, every skill in one grid, written into `folder`; returns the file names. RuntimeError where the env
   has no renderer."""
@@ -130,7 +137,7 @@ def make_videos(skills, zs, qpos, folder, fmt: str = "mp4", height: int = 240, w
   render = envs.render_fn(skills.cfg.env)
   if render is None:
     raise RuntimeError(f"env {skills.cfg.env!r} has no renderer (envs.register(..., render=fn)): no videos")
-  scene = env.render_scene() if hasattr(env, "render_scene") else {}
+  scene = _scene(env, camera)
   fps = video_fps(env) / stride
   steps = frame_steps(np.shape(qpos)[2], stride)
   folder = Path(folder)
