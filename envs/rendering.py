@@ -62,9 +62,10 @@ def fixed_camera(mj_model: mujoco.MjModel, qpos: np.ndarray, elevation: float = 
 
 
 def model_frames(mj_model: mujoco.MjModel, qpos: np.ndarray, height: int = 240, width: int = 320,
-                 camera: str | int | None = "track", fast: bool | None = None) -> np.ndarray:
+                 camera: str | int | None = "track", fast: bool | None = None, fixed_view=None) -> np.ndarray:
   """uint8[T, H, W, 3] frames of the poses qpos [T, nq], each after mj_forward, seen from `camera` (a camera of the
-  model by name or id, or "fixed": `fixed_camera`, a still view of the whole episode).
+  model by name or id, an `mujoco.MjvCamera`, or "fixed": `fixed_camera` of the poses `fixed_view` [T', nq], by
+  default qpos: a still view of the whole episode; clips given the same fixed_view share one view).
 
   fast: draw with `fast_settings` (None: where `software_rendering()`)."""
   qpos = np.asarray(qpos, np.float64)
@@ -72,8 +73,9 @@ def model_frames(mj_model: mujoco.MjModel, qpos: np.ndarray, height: int = 240, 
     raise ValueError(f"render_frames: qpos must be [T, {mj_model.nq}], got shape {qpos.shape}")
   if software_rendering() if fast is None else fast:
     mj_model = fast_settings(mj_model)
-  if camera == FIXED:
-    camera = fixed_camera(mj_model, qpos)
+  if isinstance(camera, str) and camera == FIXED:
+    view = qpos if fixed_view is None else np.asarray(fixed_view, np.float64).reshape(-1, mj_model.nq)
+    camera = fixed_camera(mj_model, view)
   data = mujoco.MjData(mj_model)
   frames = np.empty((qpos.shape[0], height, width, 3), np.uint8)
   try:

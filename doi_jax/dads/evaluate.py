@@ -87,11 +87,14 @@ def video_fps(env) -> float:
   return float(np.clip(1.0 / dt, 10.0, 60.0))
 
 
-def _scene(env, camera: str) -> dict:
+def _scene(env, camera: str, qpos) -> dict:
   """The renderer's keyword arguments: the env's own (`render_scene()`, e.g. point2d's walls) and, unless the
-  renderer's default tracking camera, the camera."""
+  renderer's default tracking camera, the camera; "fixed" keeps every clip's poses `qpos [..., nq]` in view, so
+  that all clips share one view (the skills start at the same place of the frame)."""
   scene = env.render_scene() if hasattr(env, "render_scene") else {}
-  return scene if camera == "track" else {**scene, "camera": camera}
+  if camera == "track":
+    return scene
+  return {**scene, "camera": camera, "fixed_view": np.asarray(qpos).reshape(-1, np.shape(qpos)[-1])}
 
 
 def frame_steps(steps: int, stride: int) -> np.ndarray:
@@ -110,10 +113,10 @@ def plan_video(skills, result: dict, goals, path, radius: float, fmt_opts) -> No
   render = envs.render_fn(skills.cfg.env)
   if render is None:
     raise RuntimeError(f"env {skills.cfg.env!r} has no renderer (envs.register(..., render=fn)): no video")
-  scene = _scene(env, fmt_opts.camera)
   stride = fmt_opts.video_stride
   goals = np.asarray(goals)
   qpos = np.asarray(result["planned"]["qpos"])                                   # [G, T+1, nq]
+  scene = _scene(env, fmt_opts.camera, qpos[:9])
   steps = frame_steps(qpos.shape[1], stride)
   clips = []
   for g in range(min(9, goals.shape[0])):
@@ -137,7 +140,7 @@ def make_videos(skills, zs, qpos, folder, fmt: str = "mp4", height: int = 240, w
   render = envs.render_fn(skills.cfg.env)
   if render is None:
     raise RuntimeError(f"env {skills.cfg.env!r} has no renderer (envs.register(..., render=fn)): no videos")
-  scene = _scene(env, camera)
+  scene = _scene(env, camera, np.asarray(qpos)[:, 0])
   fps = video_fps(env) / stride
   steps = frame_steps(np.shape(qpos)[2], stride)
   folder = Path(folder)

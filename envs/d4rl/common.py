@@ -220,8 +220,8 @@ def check_common(cfg) -> None:
 
 
 def render_frames(mj_model: mujoco.MjModel, qpos: np.ndarray, height: int = 240, width: int = 320,
-                  camera: str | int | None = None) -> np.ndarray:
+                  camera: str | int | None = None, fixed_view=None) -> np.ndarray:
   """uint8[T, H, W, 3] frames of the poses qpos [T, nq] with mujoco.Renderer on the CPU model (camera None = the
   model's torso-tracking camera "track"). Needs an OpenGL backend (see envs/rendering.py)."""
   from envs.rendering import model_frames
-  return model_frames(mj_model, qpos, height, width, "track" if camera is None else camera)
+  return model_frames(mj_model, qpos, height, width, "track" if camera is None else camera, fixed_view=fixed_view)

@@ -81,6 +81,7 @@ def build_mj_model() -> mujoco.MjModel:
 
 
 def render_frames(qpos: np.ndarray, height: int = 240, width: int = 320, camera: str | int | None = None,
-                  **unused_scene) -> np.ndarray:
-  """uint8[T, H, W, 3] frames of the poses qpos [T, 9] (camera None = the torso-tracking camera "track")."""
-  return _render(build_mj_model(), qpos, height, width, camera)
+                  fixed_view=None, **unused_scene) -> np.ndarray:
+  """uint8[T, H, W, 3] frames of the poses qpos [T, 9] (camera None = the torso-tracking camera "track").
+  fixed_view: the poses that camera "fixed" keeps in view (default: qpos)."""
+  return _render(build_mj_model(), qpos, height, width, camera, fixed_view)
