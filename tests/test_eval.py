@@ -291,6 +291,8 @@ def test_eval_bad_input_is_a_user_error(tmp_path, capsys):
     evaluate.main(["--run", str(run), "--fixed-sigma-run", str(run)])
   with pytest.raises(UserError, match="--video-format"):
     evaluate.main(["--run", str(run), "--video-format", "avi"])
+  with pytest.raises(UserError, match="--camera must be track or fixed"):
+    evaluate.main(["--run", str(run), "--camera", "side"])
 
 
 def test_eval_options_read_naturally_and_help_lists_each_with_its_default(capsys):
@@ -365,3 +367,10 @@ def test_eval_solo12_runs_the_mjx_rollout_and_writes_everything(tmp_path):
     assert video.count_frames(run / "videos" / v) == 4
   report = (run / "report.md").read_text()
   assert "Monte Carlo in MJX" in report and "videos/eps1_all_skills.mp4" in report
+  # a still camera over the strip: the same clips, one view for the expert and the skills
+  assert cli_main(["eval", "--run", str(run), "--episodes", "2", "--episode-length", str(steps), "--no-obstacle",
+                   "--video-steps", "4", "--render-height", "64", "--render-width", "96", "--camera", "fixed",
+                   "--out", str(tmp_path / "fixed")]) == 0
+  fixed = json.loads((tmp_path / "fixed" / "eval.json").read_text())
+  assert sorted(fixed["videos"]) == sorted(ev["videos"]) and fixed["eval_config"]["camera"] == "fixed"
+  assert video.count_frames(tmp_path / "fixed" / "videos" / "eps1_all_skills.mp4") == 4

@@ -73,6 +73,9 @@ class EvalConfig:
   """Video frame height (px)."""
   render_width: int = 320
   """Video frame width (px)."""
+  camera: str = "track"
+  """Camera of the videos: "track" follows the robot (the gait), "fixed" is a still view from above that keeps every
+  clip of a strip in view, one view for all (how far each skill goes, and the obstacle strip's detours)."""
   bootstrap: int = 200
   """Bootstrap resamples for the CIs of the across-skill statistics (SR distance, base-height std)."""
   seed: int = 0
@@ -101,6 +104,8 @@ def parse(argv: list[str]) -> EvalConfig:
     raise UserError(f"--obstacle-widths: each width once, got {' '.join(f'{w:g}' for w in cfg.obstacle_widths)}")
   if cfg.video_format not in ("mp4", "gif"):
     raise UserError(f"--video-format must be mp4 or gif, got {cfg.video_format!r}")
+  if cfg.camera not in ("track", "fixed"):
+    raise UserError(f"--camera must be track or fixed, got {cfg.camera!r}")
   if cfg.out:  # here, not after the whole simulation, when the first figure is written
     from doi_jax.train import check_out_folder
     check_out_folder(cfg.out, "--out")

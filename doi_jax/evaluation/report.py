@@ -188,8 +188,10 @@ def make_videos(res: RunResult, cfg: EvalConfig, vid_dir: Path) -> list[str]:
   made = []
 
   def clips_for(qpos, ids, names, scene=None):
+    view = {} if cfg.camera == "track" else {"camera": cfg.camera, "fixed_view": qpos[ids, :steps].reshape(
+        -1, qpos.shape[-1])}                          # one still view for all the clips drawn together
     raw = video.render_clips(qpos[ids, :steps], cfg.render_height, cfg.render_width, render_fn=render_fn,
-                             **(scene or {}))
+                             **(scene or {}), **view)
     return [video.label(c, n) for c, n in zip(raw, names)]
 
   def write(name, frames):
@@ -200,10 +202,14 @@ def make_videos(res: RunResult, cfg: EvalConfig, vid_dir: Path) -> list[str]:
   write(f"expert.{ext}", exp_clip)
   for e in video_entry_indices(cfg.video_epsilons, values):
     ids = [e * z_count + z for z in range(z_count)]
-    clips = clips_for(res.qpos, ids, [f"{labels[e]} skill {z}" for z in range(z_count)])
-    for z, c in enumerate(clips):
+    names = [f"{labels[e]} skill {z}" for z in range(z_count)]
+    if cfg.camera == "track":
+      strip = [exp_clip] + clips_for(res.qpos, ids, names)
+    else:  # the strip's expert drawn with the skills: a still camera then shows them all from one place
+      strip = clips_for(res.qpos, [ex] + ids, ["SMODICE expert"] + names)
+    for z, c in enumerate(strip[1:]):
       write(f"{_file_label(labels[e])}_skill{z}.{ext}", c)
-    write(f"{_file_label(labels[e])}_all_skills.{ext}", video.tile([exp_clip] + clips))
+    write(f"{_file_label(labels[e])}_all_skills.{ext}", video.tile(strip))
   e_max = int(np.argmax(values))
   for h, qpos in res.obstacle_qpos.items():
     ids = [ex] + [e_max * z_count + z for z in range(z_count)]
