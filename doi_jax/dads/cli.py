@@ -288,6 +288,7 @@ def train_main(argv) -> int:
   check_video_options(cmd.videos)
   if cmd.max_seconds is not None and not (np.isfinite(cmd.max_seconds) and cmd.max_seconds > 0):
     raise UserError(f"--max-seconds must be a number > 0 (got {cmd.max_seconds})")
+  _prepare_mujoco(cmd.cfg.env, cmd.videos)
   from doi_jax.dads import trainer
   if out.exists() and not out.is_dir():
     raise UserError(f"--out {out}: not a folder")
@@ -315,6 +316,7 @@ def eval_main(argv) -> int:
   except SystemExit as e:
     return int(e.code or 0)
   run = Path(_required(cmd.run, "--run DIR", "a finished `doi dads train` folder"))
+  _prepare_mujoco(_env_of_run(run), cmd.videos)
   _print_eval(evaluate_run(run, cmd.episodes, cmd.skills, cmd.prediction_steps, cmd.seed, videos=cmd.videos), run)
   return 0
 
@@ -391,6 +393,7 @@ def plan_main(argv) -> int:
   except SystemExit as e:
     return int(e.code or 0)
   run = Path(_required(cmd.run, "--run DIR", "a finished `doi dads train` folder"))
+  _prepare_mujoco(_env_of_run(run), cmd.videos)
   from doi_jax.dads import trainer
   skills = trainer.load(run)
   goals = goals_of(cmd, len(skills.cfg.skill_space))
@@ -404,31 +407,29 @@ def plan_main(argv) -> int:
   return 0
 
 
-def _option(argv, name: str) -> str | None:
-  """The value of `--name VALUE` or `--name=VALUE` in argv (the last one), else None."""
-  value = None
-  for i, a in enumerate(argv):
-    if a == name and i + 1 < len(argv):
-      value = argv[i + 1]
-    elif a.startswith(name + "="):
-      value = a.split("=", 1)[1]
-  return value
-
-
-def _needs_gl(argv) -> bool:
-  """Whether the env of this `doi dads` command renders with MuJoCo's OpenGL (then MUJOCO_GL must be chosen before
-  mujoco is imported). The env comes from the arguments (train) or the run's config.json (eval, plan), without
-  importing it; where it cannot be told, True."""
+def _prepare_mujoco(env: str | None, videos: VideoOptions) -> None:
+  """Chooses MUJOCO_GL, where the videos need it, before mujoco is first imported (it reads the variable once),
+  then imports MJX. Called once the command line is parsed: parsing imports no mujoco. env None (not known yet):
+  as for a MuJoCo robot."""
   import envs
+  from doi_jax.cli import import_mjx_quietly
+  try:
+    needs_gl = envs.spec(env).render_needs_gl if env is not None else True
+  except UserError:  # an unknown env: the command itself says so
+    needs_gl = True
+  if videos.video and needs_gl:
+    from doi_jax import video
+    video.set_gl_backend(_log)
+  import_mjx_quietly()
+
+
+def _env_of_run(run: Path) -> str | None:
+  """The env of a run folder's config.json (None where there is none readable: trainer.load says what is wrong)."""
   from doi_jax.fileio import read_json
   try:
-    if argv[0] == "train":
-      env = _option(argv[1:], "--env") or NAMED[_option(argv[1:], "--config") or "default"].env
-    else:
-      env = read_json(Path(_option(argv[1:], "--run") or "") / "config.json")["config"]["env"]
-    return envs.spec(env).render_needs_gl
-  except Exception:  # an unknown env, config or run: the command itself says what is wrong
-    return True
+    return read_json(run / "config.json")["config"]["env"]
+  except (OSError, UserError, KeyError, TypeError):
+    return None
 
 
 SUBCOMMANDS = {"train": train_main, "eval": eval_main, "plan": plan_main}
@@ -441,10 +442,4 @@ def main(argv: list[str] | None = None) -> int:
     return 0
   if argv[0] not in SUBCOMMANDS:
     raise UserError(f"unknown sub-command {argv[0]!r} of `doi dads`; choose from {', '.join(SUBCOMMANDS)}")
-  if not any(a in ("-h", "--help") for a in argv):
-    if "--no-video" not in argv and _needs_gl(argv):
-      from doi_jax import video
-      video.set_gl_backend(_log)  # before mujoco is imported: it reads MUJOCO_GL once
-    from doi_jax.cli import import_mjx_quietly
-    import_mjx_quietly()
   return SUBCOMMANDS[argv[0]](argv[1:])

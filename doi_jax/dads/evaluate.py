@@ -106,13 +106,9 @@ def frame_steps(steps: int, stride: int) -> np.ndarray:
 def plan_video(skills, result: dict, goals, path, radius: float, fmt_opts) -> None:
   """The planned episodes toward the first (up to) 9 goals in one grid, each labelled with its goal (point2d draws
   the goal and its success circle), written to `path`."""
-  import envs
   from doi_jax import video
 
   env = skills.trainer.env
-  render = envs.render_fn(skills.cfg.env)
-  if render is None:
-    raise RuntimeError(f"env {skills.cfg.env!r} has no renderer (envs.register(..., render=fn)): no video")
   stride = fmt_opts.video_stride
   goals = np.asarray(goals)
   qpos = np.asarray(result["planned"]["qpos"])                                   # [G, T+1, nq]
@@ -122,9 +118,9 @@ def plan_video(skills, result: dict, goals, path, radius: float, fmt_opts) -> No
   for g in range(min(9, goals.shape[0])):
     goal_q = np.full(qpos.shape[-1], np.nan)             # the goal in qpos coordinates: NaN off the skill space
     goal_q[list(skills.cfg.skill_space)] = goals[g]
-    frames = render(qpos[g, steps], height=fmt_opts.render_height, width=fmt_opts.render_width, goal=goal_q,
-                    goal_radius=radius, **scene)
-    clips.append(video.label(np.asarray(frames), "goal " + skill_label(goals[g])[4:]))
+    (frames,) = video.render_clips(qpos[g:g + 1, steps], fmt_opts.render_height, fmt_opts.render_width,
+                                   env_name=skills.cfg.env, goal=goal_q, goal_radius=radius, **scene)
+    clips.append(video.label(frames, "goal " + skill_label(goals[g])[4:]))
   video.write_video(path, video.grid(clips, int(np.ceil(np.sqrt(len(clips))))), fps=video_fps(env) / stride)
 
 
@@ -133,22 +129,18 @@ def make_videos(skills, zs, qpos, folder, fmt: str = "mp4", height: int = 240, w
   """One clip per skill (episode 0 of `qpos [K, B, T+1, nq]`, every `stride`-th step, labelled with its z) and
   `all_skills`, every skill in one grid, written into `folder`; returns the file names. RuntimeError where the env
   has no renderer."""
-  import envs
   from doi_jax import video
 
   env = skills.trainer.env
-  render = envs.render_fn(skills.cfg.env)
-  if render is None:
-    raise RuntimeError(f"env {skills.cfg.env!r} has no renderer (envs.register(..., render=fn)): no videos")
-  scene = _scene(env, camera, np.asarray(qpos)[:, 0])
+  first = np.asarray(qpos)[:, 0]                                                 # episode 0 of each skill
   fps = video_fps(env) / stride
-  steps = frame_steps(np.shape(qpos)[2], stride)
+  raw = video.render_clips(first[:, frame_steps(first.shape[1], stride)], height, width, env_name=skills.cfg.env,
+                           **_scene(env, camera, first))
   folder = Path(folder)
   folder.mkdir(parents=True, exist_ok=True)
   clips, made = [], []
-  for k, z in enumerate(np.asarray(zs)):
-    clip = video.label(np.asarray(render(np.asarray(qpos[k, 0, steps]), height=height, width=width, **scene)),
-                       skill_label(z))
+  for k, (z, frames) in enumerate(zip(np.asarray(zs), raw)):
+    clip = video.label(frames, skill_label(z))
     video.write_video(folder / f"skill{k}.{fmt}", clip, fps=fps)
     made.append(f"skill{k}.{fmt}")
     clips.append(clip)
