@@ -253,6 +253,7 @@ def _offline_from(f, path: str) -> OfflineData:
                     f"of your environment to [-1, 1] before training")
   infos = _read_infos(f, path, n)
   attrs = {k: _attr_value(v) for k, v in f.attrs.items()}
+  _check_format_version(attrs, path)
   proj = _projection(attrs, path, d)
   _projection(attrs, path, d, "disc_projection")
   return OfflineData(
@@ -260,6 +261,19 @@ def _offline_from(f, path: str) -> OfflineData:
       terminals=terminals, timeouts=timeouts, init_mask=episode_starts(terminals, timeouts),
       projection=np.arange(d, dtype=np.int32) if proj is None else proj,
       rewards=rewards, infos=infos, attrs=attrs)
+
+
+def _check_format_version(attrs: dict, path: str) -> None:
+  """UserError unless the file's `format_version` (when it has one) is the layout this reader knows."""
+  if "format_version" not in attrs:
+    return
+  v = attrs["format_version"]
+  if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
+    raise UserError(f"{path}: attribute 'format_version' is {v!r}; expected the integer {FORMAT_VERSION}")
+  if int(v) != FORMAT_VERSION:
+    raise UserError(f"{path}: attribute 'format_version' is {int(v)}; this doi-jax reads format_version "
+                    f"{FORMAT_VERSION}" + (" (the file was written by a newer doi-jax)" if int(v) > FORMAT_VERSION
+                                           else ""))
 
 
 def load_expert(path: str | os.PathLike, offline: OfflineData) -> ExpertData:
@@ -285,6 +299,7 @@ def _expert_from(f, path: str, offline: OfflineData) -> ExpertData:
                     f"dataset {offline.path!r} has {offline.obs_dim}")
   infos = _read_infos(f, path, obs.shape[0])
   attrs = {k: _attr_value(v) for k, v in f.attrs.items()}
+  _check_format_version(attrs, path)
   proj = _projection(attrs, path, obs.shape[1])
   if proj is not None and not np.array_equal(proj, offline.projection):
     raise UserError(f"{path}: attribute 'projection' {proj.tolist()} does not match the offline dataset's "

@@ -242,6 +242,32 @@ START_ONLY_FIELDS = ("skill_policy_init", "skill_value_init")
 """Config fields that act only before a run's first checkpoint (a resumed run is past them)."""
 
 
+RUN_OUTPUTS = frozenset({"config.json", "precompute.json", "metrics.jsonl", "ratios.npz", "checkpoints", "tb"})
+"""What `doi train` writes into its --out before its first checkpoint is saved."""
+
+
+def _check_fresh_run_dir(run_dir: Path, cfg_path: Path) -> None:
+  """UserError unless RUN (no checkpoint yet) is absent, empty, or an earlier attempt of a `doi train` run.
+
+  A fresh run removes an earlier attempt's metrics.jsonl and ratios.npz, so a folder that holds something else
+  (another command's outputs, a user's files) is refused rather than written into. An earlier attempt is a folder
+  with a config.json that is a `doi train` record, or one that holds nothing but what `doi train` writes.
+  """
+  if not run_dir.is_dir():
+    return
+  names = {p.name for p in run_dir.iterdir()}
+  if not names or (names <= RUN_OUTPUTS and "config.json" in names):
+    return
+  try:
+    old = json.loads(cfg_path.read_text()) if cfg_path.is_file() else None
+  except (OSError, ValueError):
+    old = None
+  if not (isinstance(old, dict) and isinstance(old.get("config"), dict) and "dataset" in old):
+    shown = ", ".join(sorted(names)[:5]) + (", …" if len(names) > 5 else "")
+    raise UserError(f"--out {str(run_dir)!r} is not empty ({shown}) and holds no doi train run (no config.json "
+                    f"of one); choose an empty or new folder")
+
+
 def check_run_dir(run_dir: Path, record: dict) -> bool:
   """True if RUN already holds this run (resume); UserError if it holds another one.
 
@@ -254,6 +280,7 @@ def check_run_dir(run_dir: Path, record: dict) -> bool:
   if os.path.lexists(cfg_path) and not cfg_path.is_file():
     raise UserError(f"{cfg_path}: not a file; use a fresh --out folder")
   if _latest_checkpoint(run_dir / "checkpoints") is None:
+    _check_fresh_run_dir(run_dir, cfg_path)
     return False
   if not cfg_path.exists():
     raise UserError(f"--out {str(run_dir)!r} has checkpoints but no config.json; use a fresh folder")
@@ -419,8 +446,15 @@ def _fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name, data_di
     if is_main:
       runs.truncate_log(run_dir / "metrics.jsonl", "outer_step", step)
   else:
+    if progress and is_main and sys.stderr.isatty():  # one compiled program: no bar, so say what the wait is
+      print(f"{PROG}: pre-compute (one compiled program, no progress bar): state classifier {cfg.classifier_steps} "
+            f"steps, V_E {cfg.expert_value_steps}, π_E {cfg.expert_policy_steps}, then "
+            f"{cfg.outer_steps} outer steps with a bar; an interrupt before the first checkpoint writes nothing",
+            file=sys.stderr, flush=True)
     expert_state, pre_metrics, log_eta_e = tr.precompute_jit(pre_key, data)
     pre_metrics = _to_host(pre_metrics)
+    if progress and is_main and sys.stderr.isatty():
+      print(f"{PROG}: pre-compute done in {time.time() - t0:.0f} s", file=sys.stderr, flush=True)
     bad = _first_nonfinite_precompute(pre_metrics)
     if bad:
       raise UserError(f"training diverged: non-finite {bad[1]} at pre-compute step {bad[0]}; "

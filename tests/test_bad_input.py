@@ -107,6 +107,22 @@ def test_early_failures_write_nothing_and_a_folder_without_checkpoint_is_fresh(d
            "non-finite expert_value/", "nothing was written")
   assert not run.exists()
 
+  # A folder that is not empty and holds no `doi train` run (another command's outputs, a user's files) is refused
+  # with nothing touched: a fresh run would remove its metrics.jsonl and ratios.npz.
+  run.mkdir()
+  (run / "metrics.jsonl").write_text("a DOMINO log\n")
+  (run / "ratios.npz").write_text("precious")
+  (run / "notes.txt").write_text("mine")
+  before = _tree(run)
+  _refused(["train", "--data", str(data_dir), "--out", str(run), *TINY], capsys,
+           f"--out {str(run)!r} is not empty (metrics.jsonl, notes.txt, ratios.npz)", "holds no doi train run")
+  assert _tree(run) == before
+  (run / "config.json").write_text(json.dumps({"iterations": 50}))  # another command's config.json
+  before = _tree(run)
+  _refused(["train", "--data", str(data_dir), "--out", str(run), *TINY], capsys, "holds no doi train run")
+  assert _tree(run) == before
+  shutil.rmtree(run)
+
   # What the old code left behind after such a failure: config.json of another config and an empty checkpoints/
   # (plus, for good measure, a stale log). Such a folder holds no run: it trains afresh, config.json overwritten.
   run.mkdir()
@@ -253,3 +269,18 @@ def test_integer_observations_in_the_expert_file_are_refused(data_dir, tmp_path)
   off = dataset.load_offline(data_dir / "offline.hdf5")
   with pytest.raises(UserError, match=r"expert\.hdf5: 'observations' has dtype int32, expected floating point"):
     dataset.load_expert(bad, off)
+
+
+@pytest.mark.parametrize("value, message", [(99, "is 99; this doi-jax reads format_version 1 (the file was written "
+                                                  "by a newer doi-jax)"),
+                                            ("one", "is 'one'; expected the integer 1"), (0, "is 0; this doi-jax")])
+def test_a_format_version_this_reader_does_not_know_is_refused(data_dir, tmp_path, capsys, value, message):
+  for name in ("offline.hdf5", "expert.hdf5"):
+    bad = tmp_path / name.split(".")[0]
+    shutil.copytree(data_dir, bad)
+    with h5py.File(bad / name, "a") as f:
+      f.attrs["format_version"] = value
+    run = tmp_path / "run"
+    _refused(["train", "--data", str(bad), "--out", str(run), *TINY], capsys, f"{name}: attribute 'format_version' "
+             + message)
+    assert not run.exists()

@@ -244,6 +244,27 @@ def test_eval_without_simulator_writes_offline_metrics_and_figures(synthetic_run
   assert after == before
 
 
+def test_eval_refuses_other_data_of_the_same_size(synthetic_run, tmp_path, capsys):
+  """Other data with as many rows as the run's (another seed of the synthetic set) would give wrong η shares:
+  refused by the fingerprint `doi train` recorded, before anything is written."""
+  other = write_synthetic(tmp_path / "other", n_episodes=10, episode_length=20, seed=1)
+  out = tmp_path / "ev"
+  capsys.readouterr()
+  assert cli_main(["eval", "--run", str(synthetic_run), "--data", str(other), "--out", str(out)]) == 2
+  err = capsys.readouterr().err
+  assert "is not the dataset this run was trained on (fingerprint" in err and "same number of rows" in err, err
+  assert not out.exists()
+
+  # With the run's own data it evaluates; the videos an earlier evaluation left in --out show other rollouts than
+  # the new eval.json (here: none, no simulator) and go, while the folder's other files stay.
+  (out / "videos").mkdir(parents=True)
+  (out / "videos" / "expert.mp4").write_bytes(b"old")
+  (out / "mine.txt").write_text("keep")
+  assert cli_main(["eval", "--run", str(synthetic_run), "--out", str(out), "--bootstrap", "20"]) == 0
+  assert not (out / "videos").exists() and (out / "mine.txt").read_text() == "keep"
+  assert json.loads((out / "eval.json").read_text())["videos"] == []
+
+
 def test_doi_eval_chooses_the_opengl_backend_before_mujoco_is_imported(synthetic_run, tmp_path):
   """MuJoCo reads MUJOCO_GL once, at import: `doi eval` from a shell without it must choose one before anything
   (the command line's own imports included) imports mujoco, or videos fail for want of a display."""
@@ -281,6 +302,8 @@ def test_eval_bad_input_is_a_user_error(tmp_path, capsys):
     evaluate.main(["--run", str(run)])
   np.savez(run / "ratios.npz", epsilon=np.array([0.0, 1.0]), eta=np.ones((2, 2, 5)), eta_expert=np.ones(5),
            fixed_sigma=np.full(2, np.nan))
+  with pytest.raises(UserError, match="--video-epsilons: 3 is not in this run's sweep"):  # before any simulation
+    evaluate.main(["--run", str(run), "--video-epsilons", "3"])
   with pytest.raises(UserError, match="no run folder for seed 1"):
     evaluate.main(["--run", str(run), "--seeds", "3"])
   with pytest.raises(UserError, match="offline.hdf5"):

@@ -34,7 +34,8 @@ class EvalConfig:
   """Dataset folder with offline.hdf5; unset = the one recorded in RUN/config.json. Needed for the data
   expert's return and the per-behaviour η shares; evaluation goes on without it."""
   out: Annotated[str | None, tyro.conf.arg(metavar="DIR")] = None
-  """Where to write eval.json, figures/, videos/, report.md; unset = RUN."""
+  """Where to write eval.json, figures/, videos/, report.md; unset = RUN. Its figures/ and videos/ are replaced
+  whole (with --no-video, videos/ is removed: it would show other rollouts)."""
   episodes: int = 32
   """Monte Carlo episodes per policy (each ε × skill, and the SMODICE expert)."""
   seeds: tuple[str, ...] = ()
@@ -148,6 +149,10 @@ def main(argv: list[str] | None = None) -> int:
   seed_runs = resolve_seed_runs(run, cfg.seeds)
   for s in seed_runs:
     check_run_dir(s)
+  if cfg.video:  # a --video-epsilons value not in the sweep: refused now, not after the whole simulation
+    import numpy as np
+    from doi_jax.evaluation.report import video_entry_indices
+    video_entry_indices(cfg.video_epsilons, np.asarray(sweep_of(load_ratios(run), read_config(run))["values"]))
   fs_run = None
   if cfg.fixed_sigma_run:
     fs_run = check_run_dir(cfg.fixed_sigma_run)
@@ -156,6 +161,8 @@ def main(argv: list[str] | None = None) -> int:
                       "--fixed-sigma ...)")
 
   main_res, results, agg = _evaluate_group(run, seed_runs, cfg, data_dir)
+  for n in main_res.summary["notes"]:  # what was skipped, and why: on the console too, not only in eval.json
+    log(f"note: {n}")
   # Figures and videos go to a staging folder first and replace the earlier ones only once eval.json and report.md
   # can follow: an interrupted evaluation leaves the earlier one whole, not new figures beside an old report.
   stage = out_dir / STAGE
@@ -175,7 +182,10 @@ def main(argv: list[str] | None = None) -> int:
       try:
         videos = make_videos(main_res, cfg, stage / "videos")
         log(f"{len(videos)} videos in {time.time() - t0:.1f} s")
+      except UserError:
+        raise
       except Exception as e:  # a missing GL backend must not cost the numbers: report it and write the rest
+        shutil.rmtree(stage / "videos", ignore_errors=True)  # what was rendered before the failure: not kept
         hint = ("" if any(k in str(e) for k in ("OpenGL", "imageio-ffmpeg", "no renderer"))  # they say what to do
                 else "for videos install libosmesa6 or use MUJOCO_GL=egl on a GPU; ")
         msg = (f"videos failed ({type(e).__name__}: {e}); MUJOCO_GL={os.environ.get('MUJOCO_GL')} — {hint}"
@@ -191,9 +201,14 @@ def main(argv: list[str] | None = None) -> int:
         "eval_config": configs.to_dict(cfg), "command": "doi eval " + " ".join(shlex.quote(a) for a in argv),
     }
     report = json_clean(report)
-    for name in ("figures", "videos"):
-      if (stage / name).is_dir():
-        replace_folder(stage / name, out_dir / name)
+    if fig_dir.is_dir():
+      replace_folder(fig_dir, out_dir / "figures")
+    # The videos of an earlier evaluation show other rollouts than this eval.json's: they go with --no-video or a
+    # failed render, as the figures are replaced.
+    if (stage / "videos").is_dir():
+      replace_folder(stage / "videos", out_dir / "videos")
+    elif (out_dir / "videos").is_dir():
+      shutil.rmtree(out_dir / "videos")
   finally:
     shutil.rmtree(stage, ignore_errors=True)
   write_json(out_dir / "eval.json", report)

@@ -147,7 +147,7 @@ def choose_projection(src: Source, projection: Sequence[int] | None = None) -> N
   else:
     why = f"env {env!r} has no projection in the env registry" if env else "no env name"
     src.notes.append(f"{src.path}: no 'projection' attribute and {why}: Π(s) = all {src.obs_dim} observation "
-                     f"columns (choose with `doi convert ... --projection i,j,k`)")
+                     f"columns (choose with `--projection i,j,k` of `doi train` or `doi convert`)")
   if "disc_projection" not in src.attrs and (disc := registry_projection(env, "disc_projection")) is not None:
     src.attrs["disc_projection"] = disc
     src.notes.append(f"{src.path}: the discriminator sees columns {disc} (env {env!r} in the env registry)")
