@@ -29,6 +29,38 @@ import tyro
 
 from doi_jax.errors import UserError
 
+
+def _paragraphs(text: str) -> str:
+  """A docstring's wrapped lines joined into paragraphs: blank lines separate paragraphs, and a line that starts a
+  list item ("- ", "* ", "1. ") starts a line of its own."""
+  import re
+  import textwrap
+  first, brk, rest = text.partition("\n")
+  lines = [first.strip(), *textwrap.dedent(rest).splitlines()] if brk else [text.strip()]
+  out: list[str] = []
+  for line in (ln.rstrip() for ln in lines):
+    if not line:
+      if out and out[-1] != "\n\n":
+        out.append("\n\n")
+    elif out and out[-1] != "\n\n" and not re.match(r"\s*([-*•]|\d+[.)])\s", line):
+      glued = re.search(r"[A-Za-z]-$", out[-1]) is not None  # "heavy-" + "tailed": a compound word's wrap
+      out.append(("" if glued else " ") + line.strip())
+    else:
+      out.append(("" if not out or out[-1] == "\n\n" else "\n") + line)
+  return "".join(out).strip()
+
+
+def _join_docstring_lines() -> None:
+  """Help texts as paragraphs: tyro keeps a field docstring's line break wherever the next line does not start with
+  a letter, and the continuation lines of our docstrings start with their indentation, so every source line break
+  showed in --help. (tyro's helper is private: where it is absent, help keeps the source line breaks.)"""
+  strings = getattr(tyro, "_strings", None)
+  if getattr(strings, "remove_single_line_breaks", None) is not None:
+    strings.remove_single_line_breaks = _paragraphs
+
+
+_join_docstring_lines()
+
 T = TypeVar("T")
 
 

@@ -333,6 +333,19 @@ def test_eval_options_read_naturally_and_help_lists_each_with_its_default(capsys
     assert f"--{f.name.replace('_', '-')}" in out, f.name
   assert "--video, --no-video" in out and "--obstacle, --no-obstacle" in out and "--no-no-" not in out
   assert out.count("(default:") == len(fields) - 1 and "--run RUN" in out and "(required)" in out  # --run: none
+  # Each help text is one paragraph, wrapped to the terminal: the docstring's source line breaks are gone (before,
+  # "a box 0.3 m high,\n  taller than ..." showed "taller" alone on a line).
+  import re
+  flat = re.sub(r"[\s│]+", " ", out)
+  assert "passes a box 0.3 m high, taller than Solo12's 0.25 m base" in flat, flat[:3000]
+  assert not re.search(r"│ +taller +│", out)
+
+
+def test_help_paragraphs_join_wrapped_lines_and_keep_lists():
+  from doi_jax.configs import _paragraphs
+  text = "A b\n  c (d)\n  - e\n  - f g\n    h\n\n  New heavy-\n  tailed.\n  1. one"
+  assert _paragraphs(text) == "A b c (d)\n- e\n- f g h\n\nNew heavy-tailed.\n1. one"
+  assert _paragraphs("one line") == "one line"
 
 
 def _write_tiny_solo12_data(d: Path, n_ep: int = 6, t_len: int = 10) -> Path:

@@ -66,7 +66,7 @@ class TrainCommand:
   """Show a progress bar (`--no-progress`: none)."""
   episodes: int = 4
   """Episodes per skill of the evaluation at the end."""
-  max_seconds: float | None = None
+  max_seconds: Annotated[float | None, tyro.conf.arg(metavar="SECONDS")] = None
   """Stop training after about this many seconds (checked between chunks of iterations) and evaluate what was
   learnt so far: done.json and eval.json then say at which of dads.num_iterations it stopped, and the same command
   again (with a larger --max-seconds or without) continues the run from its checkpoint."""

@@ -41,7 +41,7 @@ class EvalConfig:
   seeds: tuple[str, ...] = ()
   """Other training runs (seeds) of the same ε sweep to aggregate with RUN: run folders, or one number N meaning
   RUN plus the N − 1 sibling runs RUN-seed1 … RUN-seed{N−1}."""
-  fixed_sigma_run: str | None = None
+  fixed_sigma_run: Annotated[str | None, tyro.conf.arg(metavar="RUN")] = None
   """A companion run trained with `--fixed-sigma ...` (Supplementary D): evaluated the same way, its figures
   (S1, S2) and tables go into this report."""
   episode_length: int = 0
