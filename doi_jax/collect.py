@@ -301,8 +301,12 @@ def write_file(path: Path, which: int, specs: np.ndarray, chunk_fn, actors, norm
         valid = len(spec)
         # Pad the last chunk to W windows (one compiled shape); the padding is dropped.
         spec = np.concatenate([spec, np.repeat(spec[-1:], W - valid, axis=0)])
+        if c == 0:
+          bar.set_postfix_str("compiling the rollout", refresh=True)  # the first chunk waits for XLA
         rows = jax.device_get(chunk_fn(actors, norms, spec, jax.random.fold_in(base, c)))
         writer.append(rows_of_chunk(rows, spec, valid, cfg.domino.checkpoint_iters))
+        if c == 0:
+          bar.set_postfix_str("", refresh=False)
         bar.update(valid * cfg.episode_length)
     finally:
       bar.close()

@@ -14,6 +14,7 @@ It never raises: a piece that cannot be found is None.
 from __future__ import annotations
 
 import importlib.metadata
+import os
 import platform
 import re
 import subprocess
@@ -90,7 +91,32 @@ def jax_state() -> dict[str, Any]:
   return out
 
 
+CPU_FEATURES = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512bw", "avx512vl", "avx512_bf16", "amx_tile",
+                "asimd", "sve")
+"""The vector instruction sets that decide which code XLA's CPU compiler emits (x86 and Arm)."""
+
+
+def host_state() -> dict[str, Any]:
+  """The processor: its model, core count and vector instruction sets. XLA compiles CPU code for the processor
+  it runs on, so the same program can round differently on another kind of CPU: a run is bit-for-bit repeatable
+  on the same kind of processor, not across kinds."""
+  model, flags = platform.processor() or None, set()
+  try:
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+      key, _, value = line.partition(":")
+      key = key.strip()
+      if key in ("model name", "Model") and model in (None, "", platform.machine()):
+        model = value.strip()
+      elif key in ("flags", "Features") and not flags:
+        flags = set(value.split())
+  except OSError:
+    pass
+  return {"machine": platform.machine(), "cpu": model, "cpu_count": os.cpu_count(),
+          "cpu_features": [f for f in CPU_FEATURES if f in flags]}
+
+
 def provenance(path: Path | str | None = None) -> dict[str, Any]:
-  """Package version, git commit + dirty flag, Python, JAX/jaxlib versions, default backend and device kinds."""
+  """Package version, git commit + dirty flag, Python, JAX/jaxlib versions, default backend and device kinds, and
+  the processor (`host_state`)."""
   return {"package": PACKAGE, "version": package_version(), "git": git_state(path),
-          "python": platform.python_version(), **jax_state()}
+          "python": platform.python_version(), **jax_state(), "host": host_state()}

@@ -30,6 +30,17 @@ def test_provenance_is_json_and_names_this_set_up():
   assert p["jax"] == jax.__version__ and p["jaxlib"]
   assert p["backend"] == jax.default_backend()
   assert p["devices"] == [d.device_kind for d in jax.devices()] and p["device_count"] == len(jax.devices())
+  # The processor, since XLA's CPU code (and so the rounding) depends on its instruction sets.
+  import os
+  import platform
+  host = p["host"]
+  assert host["machine"] == platform.machine() and host["cpu_count"] == os.cpu_count()
+  assert set(host["cpu_features"]) <= set(prov.CPU_FEATURES)
+  if Path("/proc/cpuinfo").is_file():
+    info = Path("/proc/cpuinfo").read_text()
+    assert host["cpu"] and host["cpu"] in info
+    flags = next(l for l in info.splitlines() if l.split(":")[0].strip() in ("flags", "Features")).split(":")[1]
+    assert ("avx2" in host["cpu_features"]) == ("avx2" in flags.split())
 
 
 def test_version_falls_back_to_pyproject(monkeypatch):
