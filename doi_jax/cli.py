@@ -38,15 +38,12 @@ Python:   from doi_jax import collect, fit, load_run, make_inference_fn   (see `
 
 
 def import_mjx_quietly() -> None:
-  """mujoco.mjx prints "Failed to import warp" (twice) on import where its optional GPU backend is absent, which is
-  every install of this project; the simulator does not use that backend."""
-  import contextlib
-  import io
-  with contextlib.redirect_stdout(io.StringIO()):
-    try:
-      import mujoco.mjx  # noqa: F401
-    except ImportError:  # reported, with its cause, by the command that needs it
-      pass
+  """mujoco.mjx without the "Failed to import warp" lines it prints where its optional GPU backend is absent
+  (envs/_mjx.py)."""
+  try:
+    import envs._mjx  # noqa: F401
+  except ImportError:  # reported, with its cause, by the command that needs it
+    pass
 
 
 def main(argv: list[str] | None = None) -> int:

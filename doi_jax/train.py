@@ -591,8 +591,11 @@ def load_run(run_dir: str | os.PathLike) -> TrainedRun:
   from doi_jax.doi.inference import make_expert_inference_fn, make_inference_fn
   from doi_jax.doi.trainer import Trainer, make_mesh, stack
 
+  from doi_jax.evaluation.inputs import other_command_folder
   run_dir = Path(run_dir)
   cfg_path = run_dir / "config.json"
+  if run_dir.is_dir() and (what := other_command_folder(run_dir)) is not None:
+    raise UserError(f"{str(run_dir)!r} is not a `doi train` run folder but {what}")
   if not cfg_path.is_file():
     raise UserError(f"{cfg_path}: missing; is {str(run_dir)!r} a `doi train` run folder?")
   try:

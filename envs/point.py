@@ -14,6 +14,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
+import envs._mjx  # noqa: F401  (mujoco.mjx without its warp warnings, before brax imports it)
 from brax.envs.base import Env, State
 
 from doi_jax.errors import UserError

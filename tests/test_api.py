@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import jax
@@ -97,6 +98,12 @@ def test_make_inference_fn_gives_load_runs_actions(fitted, data_dir):
   params = jax.tree.map(lambda x: x[1], run.params["doi"].policy.params)
   mean, _ = tr.policy_net.apply(params, (obs - run.obs_mean) / run.obs_std, jnp.eye(cfg.num_skills)[jnp.ones(9, int)])
   np.testing.assert_allclose(act(obs, 1, 1), jnp.tanh(mean), rtol=1e-6, atol=1e-6)
+  # Indices out of range are refused where they are plain integers (not under jit, where they are traced).
+  e_n, z_n = len(run.epsilons), run.num_skills
+  for e, z, what in [(e_n, 0, f"eps_index {e_n} out of range: the run has {e_n}"), (0, z_n, f"skill {z_n} out of"),
+                     (-1, 0, "eps_index -1 out of range"), (0, np.int64(-1), "skill -1 out of range")]:
+    with pytest.raises(IndexError, match=re.escape(what)):
+      run.policy_apply(obs, e, z)
 
 
 def test_fit_refuses_bad_input_before_writing(data_dir, tmp_path):
@@ -171,3 +178,18 @@ def test_json_floats_and_config_diff():
   assert runs.config_diff({"a": 1, "b": {"c": 2}}, {"a": 1, "b": {"c": 3}, "d": 0}) == [
       "b.c: 3 in RUN, 2 now", "d: 0 in RUN, '<absent>' now"]
   assert runs.comparable({"x": 1, "provenance": {}}) == {"x": 1}
+
+
+def test_importing_the_library_prints_nothing():
+  """mujoco.mjx prints "Failed to import warp" where its optional GPU backend is absent; brax imports mjx, so every
+  module that imports brax takes mjx from envs/_mjx.py first, and a library user sees no such lines."""
+  import subprocess
+  import sys
+  mods = ["doi_jax", "doi_jax.collect", "doi_jax.domino.trainer", "doi_jax.dads.trainer", "doi_jax.dads.losses",
+          "doi_jax.domino.testing", "envs.point", "envs.solo12", "envs.d4rl.walker2d", "envs.d4rl.halfcheetah",
+          "envs.d4rl.ant"]
+  for m in mods:  # one process each: the first import of brax is the one that prints
+    r = subprocess.run([sys.executable, "-c", f"import {m}"], capture_output=True, text=True, timeout=300,
+                       env={**__import__("os").environ, "JAX_PLATFORMS": "cpu"})
+    assert r.returncode == 0, (m, r.stderr[-2000:])
+    assert "warp" not in r.stdout + r.stderr, (m, r.stdout, r.stderr)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -316,6 +317,38 @@ def test_eval_bad_input_is_a_user_error(tmp_path, capsys):
     evaluate.main(["--run", str(run), "--video-format", "avi"])
   with pytest.raises(UserError, match="--camera must be track or fixed"):
     evaluate.main(["--run", str(run), "--camera", "side"])
+  with pytest.raises(UserError, match="--video-epsilons 'foo': expected max, all or comma-separated numbers"):
+    evaluate.main(["--run", str(run), "--video-epsilons", "foo"])
+  for opt, value, message in [("--bootstrap", "-1", "--bootstrap must be at least 1"),
+                              ("--gamma", "1.5", "--gamma must lie in (0, 1)"),
+                              ("--robust-threshold", "2", "--robust-threshold must lie in [0, 1]"),
+                              ("--video-steps", "0", "--video-steps must be at least 1"),
+                              ("--render-height", "0", "--render-height must be 16–4096 px"),
+                              ("--episode-length", "-5", "--episode-length must be ≥ 0")]:
+    with pytest.raises(UserError, match=re.escape(message)):
+      evaluate.main(["--run", str(run), opt, value])
+  # Another command's folder is named as what it is, with the command that takes it.
+  dads = tmp_path / "dads"
+  dads.mkdir()
+  (dads / "config.json").write_text(json.dumps({"command": "doi dads train", "config": {"alpha": 0.1}}))
+  (dads / "done.json").write_text("{}")
+  data = tmp_path / "data"
+  data.mkdir()
+  (data / "collect.json").write_text("{}")
+  from doi_jax.train import load_run
+  for folder, message in [(dads, "but a `doi dads train` run: evaluate it with `doi dads eval --run"),
+                          (data, "but a data folder (of `doi collect`): pass it as --data")]:
+    with pytest.raises(UserError, match=re.escape(message)):
+      evaluate.main(["--run", str(folder)])
+    with pytest.raises(UserError, match=re.escape(message)):
+      load_run(folder)
+  # A seed run of another sweep (aggregated entry by entry) is refused before any rollout.
+  other = tmp_path / "other"
+  shutil.copytree(run, other)
+  np.savez(other / "ratios.npz", epsilon=np.array([0.0, 1.0, 2.0, 4.0]), eta=np.ones((4, 2, 5)),
+           eta_expert=np.ones(5), fixed_sigma=np.full(4, np.nan))
+  with pytest.raises(UserError, match=re.escape(f"--seeds {other}: another sweep (KL bound ε [0.0, 1.0, 2.0, 4.0], 2 skills)")):
+    evaluate.main(["--run", str(run), "--seeds", str(other)])
 
 
 def test_eval_options_read_naturally_and_help_lists_each_with_its_default(capsys):

@@ -18,6 +18,7 @@ from typing import Any, Callable, Sequence
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from doi_jax.doi.networks import TanhGaussianPolicy, tanh_gaussian_sample
 
@@ -33,7 +34,14 @@ def make_inference_fn(policy_params: Any, obs_mean, obs_std, *, act_dim: int, hi
   net = policy_network(act_dim, hidden)
   mean, std = jnp.asarray(obs_mean, jnp.float32), jnp.asarray(obs_std, jnp.float32)
 
+  num_entries = int(jax.tree.leaves(policy_params)[0].shape[0])
+
   def policy_apply(obs, eps_index, skill, key=None):
+    # Out-of-range indices would be clamped (eps_index) or give a zero one-hot (skill) without a word: refused
+    # where they are plain Python or NumPy integers (traced values, under jit or vmap, cannot be checked).
+    for name, v, n in (("eps_index", eps_index, num_entries), ("skill", skill, num_skills)):
+      if isinstance(v, (int, np.integer)) and not 0 <= int(v) < n:
+        raise IndexError(f"policy_apply: {name} {int(v)} out of range: the run has {n} (0 … {n - 1})")
     obs = jnp.asarray(obs, jnp.float32)
     params = jax.tree.map(lambda x: x[eps_index], policy_params)
     onehot = jnp.broadcast_to(jax.nn.one_hot(skill, num_skills, dtype=obs.dtype), obs.shape[:-1] + (num_skills,))

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 from typing import Annotated
 
+import numpy as np
 import tyro
 
 from doi_jax import configs
@@ -103,6 +104,19 @@ def parse(argv: list[str]) -> EvalConfig:
     raise UserError("--obstacle-widths needs at least one width (--no-obstacle skips the obstacle test)")
   if len({f"{w:g}" for w in cfg.obstacle_widths}) < len(cfg.obstacle_widths):
     raise UserError(f"--obstacle-widths: each width once, got {' '.join(f'{w:g}' for w in cfg.obstacle_widths)}")
+  if cfg.episode_length < 0:
+    raise UserError(f"--episode-length must be ≥ 0 (0 = the env's), got {cfg.episode_length}")
+  if not (math.isfinite(cfg.gamma) and 0 < cfg.gamma < 1):
+    raise UserError(f"--gamma must lie in (0, 1) (the successor representation's discount), got {cfg.gamma}")
+  if not (math.isfinite(cfg.robust_threshold) and 0 <= cfg.robust_threshold <= 1):
+    raise UserError(f"--robust-threshold must lie in [0, 1] (a success rate), got {cfg.robust_threshold}")
+  if cfg.bootstrap < 1:
+    raise UserError(f"--bootstrap must be at least 1 (resamples for the intervals), got {cfg.bootstrap}")
+  if cfg.video_steps < 1:
+    raise UserError(f"--video-steps must be at least 1 (frames per video), got {cfg.video_steps}")
+  for name in ("render_height", "render_width"):
+    if not 16 <= getattr(cfg, name) <= 4096:
+      raise UserError(f"--{name.replace('_', '-')} must be 16–4096 px, got {getattr(cfg, name)}")
   if cfg.video_format not in ("mp4", "gif"):
     raise UserError(f"--video-format must be mp4 or gif, got {cfg.video_format!r}")
   if cfg.camera not in ("track", "fixed"):
@@ -147,12 +161,22 @@ def main(argv: list[str] | None = None) -> int:
   import_mjx_quietly()
   data_dir = data_dir_of(cfg.data, read_config(run))
   seed_runs = resolve_seed_runs(run, cfg.seeds)
-  for s in seed_runs:
+  ratios = load_ratios(run)
+  sweep, shape = sweep_of(ratios, read_config(run)), ratios["eta"].shape[:2]
+  del ratios
+  for s in seed_runs:  # aggregated entry by entry and skill by skill: the same sweep, refused before the rollouts
     check_run_dir(s)
+    other_ratios = load_ratios(s)
+    other, other_shape = sweep_of(other_ratios, read_config(s)), other_ratios["eta"].shape[:2]
+    del other_ratios
+    if (other["axis"] != sweep["axis"] or shape != other_shape
+        or not np.allclose(other["values"], sweep["values"], equal_nan=True)):
+      raise UserError(f"--seeds {s}: another sweep ({other['xlabel']} {other['values']}, {other_shape[1]} skills) "
+                      f"than RUN's ({sweep['xlabel']} {sweep['values']}, {shape[1]} skills); the seeds of one "
+                      "aggregate must share it")
   if cfg.video:  # a --video-epsilons value not in the sweep: refused now, not after the whole simulation
-    import numpy as np
     from doi_jax.evaluation.report import video_entry_indices
-    video_entry_indices(cfg.video_epsilons, np.asarray(sweep_of(load_ratios(run), read_config(run))["values"]))
+    video_entry_indices(cfg.video_epsilons, np.asarray(sweep["values"]))
   fs_run = None
   if cfg.fixed_sigma_run:
     fs_run = check_run_dir(cfg.fixed_sigma_run)

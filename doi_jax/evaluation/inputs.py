@@ -42,10 +42,26 @@ def log(msg: str) -> None:
   print(f"[doi eval] {msg}", flush=True)
 
 
+def other_command_folder(run: Path) -> str | None:
+  """What `run` is when another command wrote it (a `doi dads train` run, a `doi collect` data folder), as the end
+  of a refusal; None otherwise."""
+  if (run / "collect.json").is_file() or (run / "offline.hdf5").is_file():
+    return "a data folder (of `doi collect`): pass it as --data, and --run the --out folder of `doi train`"
+  try:
+    rec = json.loads((run / "config.json").read_text())
+  except (OSError, ValueError):
+    return None
+  if isinstance(rec, dict) and rec.get("command") == "doi dads train":
+    return f"a `doi dads train` run: evaluate it with `doi dads eval --run {run}`"
+  return None
+
+
 def check_run_dir(run: str | os.PathLike) -> Path:
   run = Path(run)
   if not run.is_dir():
     raise UserError(f"run folder {str(run)!r} does not exist (expected the --out folder of `doi train`)")
+  if (what := other_command_folder(run)) is not None:
+    raise UserError(f"{str(run)!r} is not a `doi train` run folder but {what}")
   if not (run / "config.json").is_file():
     raise UserError(f"{str(run)!r} is not a `doi train` run folder (no config.json in it)")
   if not (run / "ratios.npz").is_file():

@@ -33,10 +33,10 @@ import functools
 import jax
 import jax.numpy as jnp
 import mujoco
+from envs._mjx import mjx  # before brax: quietly (envs/_mjx.py)
 import numpy as np
 from brax.envs import ant as _brax
 from brax.envs.base import State
-from mujoco import mjx
 
 from doi_jax.errors import UserError
 

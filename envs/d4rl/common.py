@@ -18,12 +18,12 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import mujoco
+from envs._mjx import mjx  # before brax: quietly (envs/_mjx.py)
 import numpy as np
 from brax.base import Motion, Transform
 from brax.envs.base import Env, State, Wrapper
 from brax.mjx import pipeline as brax_mjx_pipeline
 from brax.mjx.base import State as PipelineState
-from mujoco import mjx
 
 from doi_jax.errors import UserError
 from envs.d4rl.layouts import LAYOUTS

@@ -17,6 +17,7 @@ import functools
 
 import mujoco
 import numpy as np
+import envs._mjx  # noqa: F401  (mujoco.mjx without its warp warnings, before brax imports it)
 from brax.envs import walker2d as _brax
 
 from envs.d4rl import layouts as L

@@ -43,9 +43,9 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import mujoco
+from envs._mjx import mjx  # before brax: quietly (envs/_mjx.py)
 import numpy as np
 from brax.envs.base import Env, State
-from mujoco import mjx
 
 from doi_jax.errors import UserError
 from envs.solo12 import constants as C

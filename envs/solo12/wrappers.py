@@ -11,6 +11,7 @@ from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
+import envs._mjx  # noqa: F401  (mujoco.mjx without its warp warnings, before brax imports it)
 from brax.envs.base import Env, State, Wrapper
 
 
