@@ -77,7 +77,7 @@ def set_gl_backend(log=print) -> str | None:
   A backend whose library is missing makes `import mujoco` itself fail, not just rendering, so each candidate is
   tried in a separate Python first: egl first with a GPU, osmesa (software) first without; if neither renders,
   MUJOCO_GL=disabled and everything but rendering still works (`log` says what to install). A MUJOCO_GL set by the
-  user is kept when it works here."""
+  user is kept when it works here; one that does not is replaced by what does, and `log` says so."""
   if "mujoco" in sys.modules:
     return None
   asked = os.environ.get("MUJOCO_GL", "").strip()
@@ -87,18 +87,21 @@ def set_gl_backend(log=print) -> str | None:
     err = gl_error(asked)
     if err is None:
       return asked
-    log(f"MUJOCO_GL={asked} does not render here ({err}); MUJOCO_GL=disabled, no videos")
-    os.environ["MUJOCO_GL"] = "disabled"
-    return "disabled"
   try:
     import jax
     gpu = jax.default_backend() == "gpu"
   except Exception:
     gpu = False
-  backend = choose_gl_backend(("egl", "osmesa") if gpu else ("osmesa", "egl"))
+  candidates = tuple(b for b in (("egl", "osmesa") if gpu else ("osmesa", "egl")) if b != asked.lower())
+  backend = choose_gl_backend(candidates)
   os.environ["MUJOCO_GL"] = backend
   if backend in GL_BACKENDS:
     os.environ["PYOPENGL_PLATFORM"] = backend  # mujoco refuses a PYOPENGL_PLATFORM that differs from MUJOCO_GL
+    if asked:
+      log(f"MUJOCO_GL={asked} does not render here ({err}); using MUJOCO_GL={backend}, which does")
+  elif asked:
+    log(f"MUJOCO_GL={asked} does not render here ({err}), nor does {' or '.join(candidates)}: {GL_HINT}; "
+        "MUJOCO_GL=disabled, no videos")
   else:
     log(f"{GL_HINT}; MUJOCO_GL=disabled, no videos")
   return backend

@@ -443,3 +443,20 @@ def test_eval_solo12_runs_the_mjx_rollout_and_writes_everything(tmp_path):
   fixed = json.loads((tmp_path / "fixed" / "eval.json").read_text())
   assert sorted(fixed["videos"]) == sorted(ev["videos"]) and fixed["eval_config"]["camera"] == "fixed"
   assert video.count_frames(tmp_path / "fixed" / "videos" / "eps1_all_skills.mp4") == 4
+
+
+def test_a_mujoco_gl_that_does_not_render_is_replaced_by_one_that_does():
+  """MUJOCO_GL=bogus (or glfw without a display): the chooser falls back to what renders here and says so, instead
+  of turning rendering off and telling the user to install a library they have."""
+  from doi_jax import video
+  works = video.choose_gl_backend(("osmesa", "egl"))
+  probe = "from doi_jax import video; print('CHOSE', video.set_gl_backend(lambda m: print('LOG', m)))"
+  env = {k: v for k, v in os.environ.items() if k != "PYOPENGL_PLATFORM"}
+  r = subprocess.run([sys.executable, "-c", probe], env={**env, "MUJOCO_GL": "bogus", "JAX_PLATFORMS": "cpu"},
+                     capture_output=True, text=True, timeout=600)
+  assert r.returncode == 0, r.stderr[-2000:]
+  assert f"CHOSE {works}" in r.stdout, r.stdout
+  if works != "disabled":
+    assert "MUJOCO_GL=bogus does not render here" in r.stdout and f"using MUJOCO_GL={works}, which does" in r.stdout
+  else:
+    assert video.GL_HINT in r.stdout
