@@ -7,6 +7,7 @@ dispatches, so `doi --help` is instant and does not import JAX.
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 
 from doi_jax.errors import UserError
@@ -47,6 +48,7 @@ def import_mjx_quietly() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+  from_command_line = argv is None
   argv = sys.argv[1:] if argv is None else list(argv)
   if not argv or argv[0] in ("-h", "--help"):
     print(USAGE % "\n".join(f"  {k:<8} {v[1]}" for k, v in COMMANDS.items()))
@@ -72,6 +74,13 @@ def main(argv: list[str] | None = None) -> int:
       print(f"doi {cmd}: interrupted; run the same command again to resume", file=sys.stderr)
     else:
       print(f"doi {cmd}: interrupted; nothing half-written was left in place of its output", file=sys.stderr)
+    if from_command_line:
+      # Everything is written and closed by now (the commands' `finally`s ran). Tearing down the interpreter after
+      # an interrupt mid-computation could crash in XLA's or OpenGL's threads (a segfault, exit 139, in about half
+      # of the tries during `doi dads eval`): leave without it.
+      sys.stdout.flush()
+      sys.stderr.flush()
+      os._exit(130)
     return 130
 
 

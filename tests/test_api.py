@@ -193,3 +193,26 @@ def test_importing_the_library_prints_nothing():
                        env={**__import__("os").environ, "JAX_PLATFORMS": "cpu"})
     assert r.returncode == 0, (m, r.stderr[-2000:])
     assert "warp" not in r.stdout + r.stderr, (m, r.stdout, r.stderr)
+
+
+def test_an_interrupted_command_leaves_without_tearing_down_the_interpreter():
+  """From the command line, an interrupted command exits 130 straight after its message (os._exit): the
+  interpreter's teardown after an interrupt mid-computation could crash in XLA's or OpenGL's threads (exit 139).
+  Called from Python, main returns 130 as before."""
+  import subprocess
+  import sys
+  probe = (
+      "import atexit, sys\n"
+      "from doi_jax import cli, evaluate\n"
+      "atexit.register(lambda: print('TEARDOWN', flush=True))\n"
+      "def interrupted(argv):\n"
+      "  raise KeyboardInterrupt\n"
+      "evaluate.main = interrupted\n"
+      "assert cli.main(['eval', '--run', 'x']) == 130\n"
+      "sys.argv = ['doi', 'eval', '--run', 'x']\n"
+      "sys.exit(cli.main())\n")
+  r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=300,
+                     env={**__import__("os").environ, "JAX_PLATFORMS": "cpu"})
+  assert r.returncode == 130, (r.returncode, r.stderr[-2000:])
+  assert r.stderr.count("doi eval: interrupted; nothing half-written") == 2, r.stderr
+  assert "TEARDOWN" not in r.stdout
