@@ -156,13 +156,8 @@ def load_data(data: str | None, config: dict, trained) -> tuple[Any, Path | None
   if offline.obs_dim != trained.obs_dim:
     raise UserError(f"{what} has {offline.obs_dim} observation entries but the run's policies take "
                     f"{trained.obs_dim}: not the dataset this run was trained on")
-  recorded = (config.get("dataset") or {}).get("fingerprint")
-  if recorded:
-    from doi_jax.train import _dataset_summary  # the fingerprint `doi train` records
-    now = _dataset_summary(offline)["fingerprint"]
-    if now != recorded:
-      raise UserError(f"{what} is not the dataset this run was trained on (fingerprint {now} against the "
-                      f"run's {recorded})")
+  from doi_jax.evaluation.inputs import check_fingerprint
+  check_fingerprint(offline, config, what)
   return offline, folder, None
 
 

@@ -253,7 +253,7 @@ def test_eval_refuses_other_data_of_the_same_size(synthetic_run, tmp_path, capsy
   capsys.readouterr()
   assert cli_main(["eval", "--run", str(synthetic_run), "--data", str(other), "--out", str(out)]) == 2
   err = capsys.readouterr().err
-  assert "is not the dataset this run was trained on (fingerprint" in err and "same number of rows" in err, err
+  assert "is not the dataset this run was trained on (fingerprint" in err and "as many rows, but other" in err, err
   assert not out.exists()
 
   # With the run's own data it evaluates; the videos an earlier evaluation left in --out show other rollouts than

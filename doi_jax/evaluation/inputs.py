@@ -56,6 +56,19 @@ def other_command_folder(run: Path) -> str | None:
   return None
 
 
+def check_fingerprint(offline, config: dict, what: str, after: str = "") -> None:
+  """UserError when `offline` is not the dataset the run (RUN/config.json as `config`) was trained on, by the
+  fingerprint `doi train` recorded (a run recorded without one passes). `what` names the data in the message."""
+  recorded = (config.get("dataset") or {}).get("fingerprint")
+  if not recorded:
+    return
+  from doi_jax.train import _dataset_summary  # the fingerprint `doi train` records
+  now = _dataset_summary(offline)["fingerprint"]
+  if now != recorded:
+    raise UserError(f"{what} is not the dataset this run was trained on (fingerprint {now} against the run's "
+                    f"{recorded}){after}")
+
+
 def check_run_dir(run: str | os.PathLike) -> Path:
   run = Path(run)
   if not run.is_dir():

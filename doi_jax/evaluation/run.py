@@ -14,9 +14,9 @@ import numpy as np
 
 from doi_jax.errors import UserError
 from doi_jax.evaluation import behaviour as B
-from doi_jax.evaluation.inputs import (LOCOMOTION_ENV, OBSTACLE_ENV, check_run_dir, env_settings, load_ratios, log,
-                                       read_config, read_precompute, read_training_log, reference_returns,
-                                       simulated_envs, sweep_of, train_command)
+from doi_jax.evaluation.inputs import (LOCOMOTION_ENV, OBSTACLE_ENV, check_fingerprint, check_run_dir, env_settings,
+                                       load_ratios, log, read_config, read_precompute, read_training_log,
+                                       reference_returns, simulated_envs, sweep_of, train_command)
 from doi_jax.evaluation.rollouts import make_env, make_rollout, policy_table
 from doi_jax.evaluation.summaries import data_expert_return, offline_metrics, summarise_obstacle, summarise_online
 
@@ -52,13 +52,8 @@ def evaluate_run(run: Path, cfg: EvalConfig, data_dir: Path | None) -> RunResult
     if offline.num_rows != ratios["eta"].shape[2]:
       raise UserError(f"{run / 'ratios.npz'} has {ratios['eta'].shape[2]} rows but {offline.path} has "
                       f"{offline.num_rows}: --data is not the dataset this run was trained on")
-    recorded = (config.get("dataset") or {}).get("fingerprint")
-    if recorded:
-      from doi_jax.train import _dataset_summary  # the fingerprint `doi train` records
-      now = _dataset_summary(offline)["fingerprint"]
-      if now != recorded:
-        raise UserError(f"{offline.path} is not the dataset this run was trained on (fingerprint {now} against the "
-                        f"run's {recorded}, same number of rows): pass --data with the run's data folder")
+    check_fingerprint(offline, config, str(offline.path),
+                      ": it has as many rows, but other contents; pass --data with the run's data folder")
     if "is_expert" in offline.infos and (data_dir / "expert.hdf5").exists():  # for the Π ceiling
       from doi_jax.dataset import load_expert
       expert_states = load_expert(data_dir / "expert.hdf5", offline)
