@@ -96,6 +96,9 @@ class Policy:
     noise = np.asarray(noise, np.float32)
     if noise.shape != mean.shape:
       raise ValueError(f"policy {self.name!r}: noise has shape {noise.shape}; expected the action's {mean.shape}")
+    if not np.all(np.isfinite(noise)):  # NaN would become a NaN action, ±inf a saturated one
+      bad = np.flatnonzero(~np.all(np.isfinite(noise.reshape(-1, self.act_dim)), axis=0))
+      raise ValueError(f"policy {self.name!r}: noise entries {bad.tolist()} are not finite")
     return np.tanh(mean + np.exp(log_std) * noise)
 
 
@@ -249,6 +252,14 @@ def load(path: str | os.PathLike) -> PolicySet:
   path = Path(path)
   if not path.is_file():
     raise PolicyFileError(f"{path}: no such file (expected a policy file written by `doi export`)")
+  try:
+    with open(path, "rb") as f:
+      head = f.read(4)
+  except OSError as e:
+    raise PolicyFileError(f"{path}: cannot be read ({type(e).__name__}: {e})") from None
+  if head != b"PK\x03\x04":  # not a zip: np.load would call a text file "pickled (object) data"
+    raise PolicyFileError(f"{path}: cannot be read as a policy file: not an .npz file (no zip archive); expected a "
+                          "policy file written by `doi export`")
   try:
     with np.load(path, allow_pickle=False) as f:
       arrays = {k: np.asarray(f[k]) for k in f.files}

@@ -553,3 +553,92 @@ def test_the_fixed_camera_keeps_the_whole_path_in_view_and_shows_the_direction()
   a, b = (ant.render_frames(p, height=96, width=128, camera="fixed", fixed_view=both) for p in (right, left))
   np.testing.assert_array_equal(a[0], b[0])
   assert not np.array_equal(a[-1], b[-1])
+
+
+SMOKE = ["--config", "smoke", "--no-progress", "--no-video"]
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+  """A finished smoke run (6 iterations), to be copied and damaged."""
+  run = tmp_path_factory.mktemp("smoke") / "run"
+  assert cli.main(["dads", "train", "--out", str(run), *SMOKE]) == 0
+  return run
+
+
+def _refused(capsys, sub, folder, *says):
+  """`doi dads SUB --run FOLDER` exits 2 with one stderr line holding every one of `says`."""
+  capsys.readouterr()
+  assert cli.main(["dads", sub, "--run", str(folder), *(["--goals", "2"] if sub == "plan" else [])]) == 2, sub
+  err = capsys.readouterr().err
+  assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+  for s in says:
+    assert s in err, (s, err)
+
+
+def _empty(folder):
+  import shutil
+  for p in folder.iterdir():
+    shutil.rmtree(p) if p.is_dir() else p.unlink()
+
+
+def test_a_damaged_policy_or_checkpoint_is_named_with_what_to_do(smoke_run, tmp_path, capsys):
+  import shutil
+  damaged = tmp_path / "damaged"
+  shutil.copytree(smoke_run, damaged)
+  _empty(damaged / "policy" / "6")              # orbax's "Must provide `args` of type `Composite`" before
+  for sub in ("eval", "plan"):
+    _refused(capsys, sub, damaged, f"{damaged / 'policy' / '6'} is damaged or incomplete", f"--out {damaged} --force")
+  _empty(damaged / "checkpoints" / "6")         # so is an emptied checkpoint that a resume restores
+  (damaged / "done.json").unlink()
+  assert cli.main(["dads", "train", "--out", str(damaged), *SMOKE]) == 2
+  assert f"{damaged / 'checkpoints' / '6'} is damaged or incomplete" in capsys.readouterr().err
+
+
+def test_a_hand_edited_config_json_is_named_with_its_field(smoke_run, tmp_path, capsys):
+  import shutil
+  edited = tmp_path / "edited"
+  shutil.copytree(smoke_run, edited)
+  rec = json.loads((edited / "config.json").read_text())
+  for change, says in (({"skill_dim": "x"}, "config field 'skill_dim' is 'x', not an integer"),
+                       ({"hidden_sizes": [16, 1.5]}, "config field 'hidden_sizes' is [16, 1.5], not a list of"),
+                       ({"alpha": True}, "config field 'alpha' is True, not a number"),
+                       ({"bogus": 1}, "config field 'bogus' is not a field of DadsConfig"),
+                       ({"skill_dim": 0}, "dads.skill_dim must be >= 1")):
+    (edited / "config.json").write_text(json.dumps({**rec, "config": {**rec["config"], **change}}))
+    for sub in ("eval", "plan"):
+      _refused(capsys, sub, edited, str(edited / "config.json"), says)
+
+
+def test_a_doi_run_or_an_unfinished_dads_run_says_what_it_is_and_what_to_run(tmp_path, capsys):
+  doi = tmp_path / "doi_run"                    # what `doi train` writes
+  (doi / "checkpoints" / "100").mkdir(parents=True)
+  (doi / "config.json").write_text(json.dumps({"config": {"outer_steps": 100}, "dataset": {"obs_dim": 4}}))
+  np.savez(doi / "ratios.npz", r=np.zeros(3))
+  unfinished = tmp_path / "unfinished"
+  with pytest.raises(KeyboardInterrupt):
+    trainer.train(config.NAMED["smoke"], unfinished, progress=False, stop_after=2)
+  for sub in ("eval", "plan"):
+    _refused(capsys, sub, doi, f"{doi} is a `doi train` (DOI) run folder", f"`doi eval --run {doi}`")
+    _refused(capsys, sub, unfinished, "has not finished training", f"the same `doi dads train --out {unfinished}` "
+             "command again resumes it")
+
+
+def test_training_a_new_policy_removes_the_plans_of_the_earlier_one(tmp_path, capsys):
+  run = tmp_path / "run"
+  train = ["dads", "train", "--config", "smoke", "--out", str(run), "--no-progress", "--no-video"]
+  assert cli.main([*train, "--max-seconds", "1e-6"]) == 0
+  assert cli.main(["dads", "plan", "--run", str(run), "--goals", "2", "--video-format", "gif", "--render-height", "32",
+                   "--render-width", "32"]) == 0
+  assert json.loads((run / "plan.json").read_text())["iterations"] == 2
+  (run / ".plan-partial").mkdir()                       # a plan killed while it wrote its outputs
+  capsys.readouterr()
+  assert cli.main(train) == 0                           # continues the run: a new policy
+  out = capsys.readouterr().out
+  assert f"removed plan.json, plan.png, plan.gif from {run}: they planned with the earlier policy of iteration 2" in out
+  assert not any((run / f).exists() for f in ("plan.json", "plan.png", "plan.gif", ".plan-partial"))
+  assert json.loads((run / "eval.json").read_text())["iterations"] == 6
+  assert cli.main(["dads", "plan", "--run", str(run), "--goals", "2", "--no-video"]) == 0
+  assert json.loads((run / "plan.json").read_text())["iterations"] == 6
+  assert cli.main(train) == 0                           # already trained: the policy and its plan stay
+  assert "removed" not in capsys.readouterr().out and (run / "plan.json").exists()

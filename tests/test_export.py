@@ -159,6 +159,11 @@ def test_deploy_reader_names_the_file_and_field_of_a_bad_file(tiny_run, tmp_path
   junk.write_bytes(b"not a zip")
   with pytest.raises(deploy.PolicyFileError, match="cannot be read"):
     deploy.load(junk)
+  text = tmp_path / "notes.txt"   # np.load would call it "pickled (object) data"
+  text.write_text("obs_dim 12\n")
+  with pytest.raises(deploy.PolicyFileError, match="not an .npz file") as e:
+    deploy.load(text)
+  assert str(text) in str(e.value) and "pickle" not in str(e.value)
   with pytest.raises(deploy.PolicyFileError, match="no such file"):
     deploy.load(tmp_path / "absent.npz")
   p = deploy.load(good)
@@ -362,6 +367,11 @@ def test_deployed_policy_refuses_bad_noise_and_non_finite_observations(tiny_run,
   assert p(obs, noise=np.zeros((3, p.act_dim))).shape == (3, p.act_dim)
   for noise in (np.zeros((4, 3, p.act_dim)), np.zeros(1), 0.0, np.zeros((3, p.act_dim + 1))):
     with pytest.raises(ValueError, match="noise has shape"):
+      p(obs, noise=noise)
+  for value in (np.nan, np.inf, -np.inf):   # NaN would become a NaN action, ±inf a saturated ±1 one
+    noise = np.zeros((3, p.act_dim))
+    noise[2, 1] = value
+    with pytest.raises(ValueError, match=r"noise entries \[1\] are not finite"):
       p(obs, noise=noise)
   obs[1, 2] = np.nan
   with pytest.raises(ValueError, match=r"observation entries \[2\] are not finite"):

@@ -119,17 +119,35 @@ def _parse(cls, argv, sub, description):
   return tyro.cli(cls, args=list(argv), prog=f"{PROG} {sub}", description=description)
 
 
-def clear_outputs(out: Path) -> None:
-  """Deletes what `doi dads` writes in `out` (OUTPUTS), nothing else."""
-  for name in OUTPUTS:
-    p = out / name
+def _remove(folder: Path, names) -> list[str]:
+  """Deletes `folder`/NAME for each of `names` (a folder whole, a link itself); returns the names that were there."""
+  gone = []
+  for name in names:
+    p = folder / name
     if p.is_dir() and not p.is_symlink():
       shutil.rmtree(p)
     elif p.exists() or p.is_symlink():
       p.unlink()
+    else:
+      continue
+    gone.append(name)
+  return gone
+
+
+def clear_outputs(out: Path) -> None:
+  """Deletes what `doi dads` writes in `out` (OUTPUTS), nothing else."""
+  _remove(out, OUTPUTS)
 
 
 EVAL_STAGE, PLAN_STAGE = ".eval-partial", ".plan-partial"
+PLAN_OUTPUTS = ("plan.json", "plan.png", "plan.mp4", "plan.gif", PLAN_STAGE)
+"""What `doi dads plan` writes (and its staging folder): it planned with the policy of its time."""
+
+
+def remove_plan_outputs(run: Path) -> list[str]:
+  """Deletes `run`'s plan outputs (PLAN_OUTPUTS; training calls it before it replaces the policy they planned
+  with); returns the names of those that were there."""
+  return [n for n in _remove(run, PLAN_OUTPUTS) if n != PLAN_STAGE]
 
 
 def check_video_options(v: VideoOptions) -> None:
@@ -427,9 +445,10 @@ def _env_of_run(run: Path) -> str | None:
   """The env of a run folder's config.json (None where there is none readable: trainer.load says what is wrong)."""
   from doi_jax.fileio import read_json
   try:
-    return read_json(run / "config.json")["config"]["env"]
+    env = read_json(run / "config.json")["config"]["env"]
   except (OSError, UserError, KeyError, TypeError):
     return None
+  return env if isinstance(env, str) else None
 
 
 SUBCOMMANDS = {"train": train_main, "eval": eval_main, "plan": plan_main}

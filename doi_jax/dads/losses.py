@@ -23,6 +23,7 @@ from typing import Any
 import chex
 import jax
 import jax.numpy as jnp
+import envs._mjx  # noqa: F401  (mujoco.mjx without its warp warnings, before brax imports it)
 from brax.training.acme import running_statistics
 from flax import struct
 

@@ -17,6 +17,7 @@ S = skill-space size.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import time
@@ -28,6 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+import envs._mjx  # noqa: F401  (mujoco.mjx without its warp warnings, before brax imports it)
 from brax.training import replay_buffers
 from flax import struct
 
@@ -360,7 +362,12 @@ def train(cfg: DadsConfig, out_dir, progress: bool = True, stop_after: int | Non
   abstract = jax.eval_shape(trainer.init, key)
   ckpt = runs.Checkpoints(out / "checkpoints", keep=1)
   step = ckpt.latest()
-  state = trainer.init(key) if step is None else _restore_state(ckpt, abstract, step)
+  if step is None:
+    state = trainer.init(key)
+  else:
+    with _damaged(out / "checkpoints" / str(step), f"`doi dads train --out {out} --force` (this command with --force) "
+                  "trains the run again from the start"):
+      state = _restore_state(ckpt, abstract, step)
   it = int(state.iteration)
   if step is not None:
     print(f"dads: resuming {out} at iteration {it}", flush=True)
@@ -404,6 +411,7 @@ def train(cfg: DadsConfig, out_dir, progress: bool = True, stop_after: int | Non
       pol = runs.Checkpoints(out / "policy", keep=1)
       try:
         if pol.latest() != it:  # a run killed after this save and before done.json saved it already
+          _remove_plans(out, pol.latest())
           pol.save(it, jax.device_get(policy_tree(state)))
       finally:
         pol.close()
@@ -418,6 +426,76 @@ def train(cfg: DadsConfig, out_dir, progress: bool = True, stop_after: int | Non
     writer.close()
     tb.close()
     ckpt.close()
+
+
+def _remove_plans(out: Path, earlier: int | None) -> None:
+  """Deletes the plan outputs of `out` (`doi dads plan`'s, made with the policy about to be replaced) and says so."""
+  from doi_jax.dads.cli import remove_plan_outputs
+  gone = remove_plan_outputs(out)
+  if gone:
+    at = f" of iteration {earlier}" if earlier is not None else ""
+    print(f"dads: removed {', '.join(gone)} from {out}: they planned with the earlier policy{at} (`doi dads plan "
+          f"--run {out}` plans with the new one)", flush=True)
+
+
+@contextlib.contextmanager
+def _damaged(folder: Path, hint: str):
+  """UserError naming `folder` (a checkpoint) for anything its restore raises but a UserError (orbax's ValueError
+  for an emptied folder, FileNotFoundError for a missing file, ...); `hint`: what to do."""
+  try:
+    yield
+  except UserError:
+    raise
+  except Exception as e:
+    first = (str(e).splitlines() or [""])[0][:200]
+    raise UserError(f"{folder} is damaged or incomplete ({type(e).__name__}: {first}); {hint}") from None
+
+
+def is_doi_record(rec) -> bool:
+  """Whether a run folder's config.json record was written by `doi train` (DOI): its config and its dataset."""
+  return isinstance(rec, dict) and isinstance(rec.get("config"), dict) and "dataset" in rec
+
+
+def config_of(path: Path, fields) -> DadsConfig:
+  """The DadsConfig of a run's config.json (`path`) `config` record; UserError naming the file and the field for one
+  that is not a DadsConfig field or not of its type (a hand-edited file)."""
+  import typing
+
+  from doi_jax import configs
+  if not isinstance(fields, dict):
+    raise UserError(f"{path}: `config` is {type(fields).__name__}, not an object of DadsConfig fields")
+  hints = typing.get_type_hints(DadsConfig)
+  for k, v in fields.items():
+    if k not in hints:
+      raise UserError(f"{path}: config field {k!r} is not a field of DadsConfig (`doi dads train`'s config)")
+    want = _type_name(hints[k])  # None: a type this check does not know (from_dict then decides)
+    if want is not None and not _is_of(hints[k], v):
+      raise UserError(f"{path}: config field {k!r} is {v!r}, not {want}")
+  return configs.from_dict(DadsConfig, fields)
+
+
+def _is_of(hint, v) -> bool:
+  """Whether the JSON value `v` is one of a DadsConfig field of type `hint` (int, float, str, bool, Tuple[int, ...])."""
+  import typing
+  if typing.get_origin(hint) is tuple:
+    item = typing.get_args(hint)[0]
+    return isinstance(v, (list, tuple)) and all(_is_of(item, x) for x in v)
+  if hint is bool:
+    return isinstance(v, bool)
+  if hint is int:
+    return isinstance(v, int) and not isinstance(v, bool)
+  if hint is float:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+  return isinstance(v, hint)
+
+
+def _type_name(hint) -> str | None:
+  import typing
+  if typing.get_origin(hint) is tuple:
+    item = _type_name(typing.get_args(hint)[0])
+    return None if item is None else f"a list of {item}s"
+  names = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}
+  return names.get(hint)
 
 
 def is_dads_record(rec) -> bool:
@@ -454,23 +532,35 @@ class Skills:
 
 
 def load(run_dir, env=None) -> Skills:
-  """The skills of a finished `doi dads train` run folder (UserError naming what is missing)."""
-  from doi_jax import configs
+  """The skills of a finished `doi dads train` run folder (UserError naming what is missing or damaged)."""
   from doi_jax.fileio import read_json
 
   run = Path(run_dir)
-  for name in ("config.json", "done.json", "policy"):
-    if not (run / name).exists():
-      raise UserError(f"{run}: no {name}; is it a finished `doi dads train` run folder?")
+  if not (run / "config.json").exists():
+    raise UserError(f"{run}: no config.json; is it a finished `doi dads train` run folder?")
   rec = read_json(run / "config.json")
+  if is_doi_record(rec):
+    raise UserError(f"{run} is a `doi train` (DOI) run folder, not a `doi dads train` one; `doi eval --run {run}` "
+                    "evaluates it")
   if not is_dads_record(rec):
     raise UserError(f"{run / 'config.json'} is not a `doi dads train` record: {run} holds another command's run")
-  cfg = configs.from_dict(DadsConfig, rec["config"])
-  trainer = Trainer(env if env is not None else make_env(cfg), cfg)
+  cfg = config_of(run / "config.json", rec["config"])
+  if not (run / "done.json").exists():
+    so_far = "; its checkpoints/ holds the training so far" if (run / "checkpoints").is_dir() else ""
+    raise UserError(f"{run}: has not finished training (no done.json{so_far}); the same `doi dads train --out {run}` "
+                    "command again resumes it")
+  if not (run / "policy").exists():
+    raise UserError(f"{run}: no policy; is it a finished `doi dads train` run folder?")
+  try:
+    trainer = Trainer(env if env is not None else make_env(cfg), cfg)
+  except UserError as e:  # a hand-edited config.json: a value out of range, an env that is not there
+    raise UserError(f"{run / 'config.json'}: {e}") from None
   abstract = jax.eval_shape(lambda k: policy_tree(trainer.init(k)), jax.random.PRNGKey(0))
   from doi_jax import runs
   with runs.Checkpoints(run / "policy", read_only=True) as ckpt:
     if ckpt.latest() is None:
       raise UserError(f"{run / 'policy'}: holds no checkpoint; train the run again (`doi dads train --force`)")
-    params = ckpt.restore(ckpt.latest(), abstract)
+    with _damaged(run / "policy" / str(ckpt.latest()), f"retrain with `doi dads train --out {run} --force` and the "
+                  "options of its config.json"):
+      params = ckpt.restore(ckpt.latest(), abstract)
   return Skills(cfg=cfg, trainer=trainer, params=params)
