@@ -45,13 +45,13 @@ from doi_jax.domino.config import NAMED, CollectConfig
 from doi_jax.errors import UserError
 
 PROG = "doi collect"
-DESCRIPTION = ("Write DIR/offline.hdf5 (a mixture over the checkpoints of a DOMINO diverse trainer: skill-conditioned "
-               "PPO + successor-feature repulsion) and DIR/expert.hdf5. By default the episodes are drawn from the "
-               "shipped solo12_cpu checkpoints (seconds); with --domino-checkpoints '' (as in the `paper` config) it "
-               "trains DOMINO first. --config NAME picks the defaults of the fields below (shown for the chosen one); any "
-               "field overrides them. The same command again resumes. D4RL envs (walker2d, halfcheetah, ant): `doi "
-               "collect --env NAME --recipe random|medium|expert|mixture --out DIR` (options: `doi collect --recipe "
-               "mixture --env NAME --help`).")
+DESCRIPTION = ("Write DIR/offline.hdf5 (a mixture over the checkpoints of a DOMINO diverse trainer: skill-"
+               "conditioned PPO + successor-feature repulsion) and DIR/expert.hdf5. By default the episodes are drawn "
+               "from the shipped solo12_cpu checkpoints (seconds); with --domino-checkpoints '' (as in the `paper` "
+               "config) it trains DOMINO first. --config NAME picks the defaults of the fields below (shown for the "
+               "chosen one); any field overrides them. The same command again resumes. D4RL envs (walker2d, "
+               "halfcheetah, ant): `doi collect --env NAME --recipe random|medium|expert|mixture --out DIR` (options: "
+               "`doi collect --recipe mixture --env NAME --help`).")
 DATA_FILES = ("offline.hdf5", "expert.hdf5")
 OFFLINE_FILE, EXPERT_FILE = 0, 1
 

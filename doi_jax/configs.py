@@ -158,13 +158,17 @@ def to_dict(cfg: Any) -> dict:
 
 
 def from_dict(cls: type[T], d: Mapping[str, Any]) -> T:
-  """Rebuilds a nested dataclass config from `to_dict`'s output (unknown keys are an error)."""
+  """Rebuilds a nested dataclass config from `to_dict`'s output. Unknown keys are an error, and so is a value not of
+  its field's type where that is int, float, str, bool or a tuple of them (a hand-edited record)."""
   kwargs = {}
   fields = {f.name: f for f in dataclasses.fields(cls)}
+  hints = typing.get_type_hints(cls)
   for k, v in d.items():
     if k not in fields:
       raise UserError(f"config field {k!r} is not a field of {cls.__name__}")
-    ftype = fields[k].type
+    want = _type_name(hints[k])  # None: a type this check does not know (the dataclass then decides)
+    if want is not None and not _is_of(hints[k], v):
+      raise UserError(f"config field {k!r} is {v!r}, not {want}")
     sub = _dataclass_type(cls, k)
     if sub is not None and isinstance(v, Mapping):
       v = from_dict(sub, v)
@@ -172,6 +176,29 @@ def from_dict(cls: type[T], d: Mapping[str, Any]) -> T:
       v = tuple(v)
     kwargs[k] = v
   return cls(**kwargs)
+
+
+def _is_of(hint, v) -> bool:
+  """Whether the JSON value `v` is one of a field of type `hint` (int, float, str, bool, tuple[X, ...])."""
+  if typing.get_origin(hint) is tuple:
+    args = typing.get_args(hint)
+    return isinstance(v, (list, tuple)) and all(_is_of(args[0], x) for x in v)
+  if hint is bool:
+    return isinstance(v, bool)
+  if hint is int:
+    return isinstance(v, int) and not isinstance(v, bool)
+  if hint is float:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+  return isinstance(v, hint)
+
+
+def _type_name(hint) -> str | None:
+  """How a message names the type `hint`; None for one `_is_of` does not check (unions, literals, dataclasses)."""
+  if typing.get_origin(hint) is tuple:
+    args = typing.get_args(hint)
+    items = {int: "integers", float: "numbers", str: "strings", bool: "booleans"}.get(args[0])
+    return f"a list of {items}" if items and len(args) == 2 and args[1] is Ellipsis else None
+  return {int: "an integer", float: "a number", str: "a string", bool: "true or false"}.get(hint)
 
 
 def _dataclass_type(cls: type, name: str):

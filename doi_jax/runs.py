@@ -170,6 +170,20 @@ def json_floats(x) -> Any:
 
 
 # ------------------------------------------------------------------------------- records
+DADS_COMMAND = "doi dads train"
+"""The `command` field of a `doi dads train` run's config.json."""
+
+
+def is_train_record(rec: Any) -> bool:
+  """Whether a run folder's config.json record was written by `doi train` (DOI): its `config` and its `dataset`."""
+  return isinstance(rec, dict) and isinstance(rec.get("config"), dict) and "dataset" in rec
+
+
+def is_dads_record(rec: Any) -> bool:
+  """Whether a run folder's config.json record was written by `doi dads train`."""
+  return isinstance(rec, dict) and rec.get("command") == DADS_COMMAND and isinstance(rec.get("config"), dict)
+
+
 def comparable(record: Mapping[str, Any], ignore: tuple[str, ...] = IGNORED_ON_RESUME) -> dict:
   """`record` without the keys that a resume ignores."""
   return {k: v for k, v in record.items() if k not in ignore}

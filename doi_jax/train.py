@@ -262,7 +262,7 @@ def _check_fresh_run_dir(run_dir: Path, cfg_path: Path) -> None:
     old = json.loads(cfg_path.read_text()) if cfg_path.is_file() else None
   except (OSError, ValueError):
     old = None
-  if not (isinstance(old, dict) and isinstance(old.get("config"), dict) and "dataset" in old):
+  if not runs.is_train_record(old):
     shown = ", ".join(sorted(names)[:5]) + (", …" if len(names) > 5 else "")
     raise UserError(f"--out {str(run_dir)!r} is not empty ({shown}) and holds no doi train run (no config.json "
                     f"of one); choose an empty or new folder")

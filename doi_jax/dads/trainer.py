@@ -33,7 +33,7 @@ import envs._mjx  # noqa: F401  (mujoco.mjx without its warp warnings, before br
 from brax.training import replay_buffers
 from flax import struct
 
-from doi_jax import nets
+from doi_jax import nets, runs
 from doi_jax.dads import losses, networks
 from doi_jax.dads.config import DadsConfig
 from doi_jax.errors import UserError
@@ -300,12 +300,10 @@ def policy_tree(state: DadsState) -> dict:
 
 
 def _save_state(ckpt, state: DadsState, step: int) -> None:
-  from doi_jax import runs
   ckpt.save(step, runs.nonempty_leaves(jax.device_get(state)))
 
 
 def _restore_state(ckpt, abstract: DadsState, step: int) -> DadsState:
-  from doi_jax import runs
   got = ckpt.restore(step, runs.nonempty_leaves(abstract))
   return jax.tree.map(jnp.asarray, runs.from_nonempty_leaves(abstract, got))
 
@@ -327,7 +325,7 @@ def train(cfg: DadsConfig, out_dir, progress: bool = True, stop_after: int | Non
   out = Path(out_dir)
   if out.exists() and not out.is_dir():
     raise UserError(f"{out}: not a folder; give --out a folder for the run")
-  record = {"command": "doi dads train", "config": configs.to_dict(cfg)}
+  record = {"command": runs.DADS_COMMAND, "config": configs.to_dict(cfg)}
   if (out / "config.json").exists():
     before = read_json(out / "config.json")
     if not is_dads_record(before):
@@ -451,56 +449,19 @@ def _damaged(folder: Path, hint: str):
     raise UserError(f"{folder} is damaged or incomplete ({type(e).__name__}: {first}); {hint}") from None
 
 
-def is_doi_record(rec) -> bool:
-  """Whether a run folder's config.json record was written by `doi train` (DOI): its config and its dataset."""
-  return isinstance(rec, dict) and isinstance(rec.get("config"), dict) and "dataset" in rec
-
-
 def config_of(path: Path, fields) -> DadsConfig:
   """The DadsConfig of a run's config.json (`path`) `config` record; UserError naming the file and the field for one
   that is not a DadsConfig field or not of its type (a hand-edited file)."""
-  import typing
-
   from doi_jax import configs
   if not isinstance(fields, dict):
     raise UserError(f"{path}: `config` is {type(fields).__name__}, not an object of DadsConfig fields")
-  hints = typing.get_type_hints(DadsConfig)
-  for k, v in fields.items():
-    if k not in hints:
-      raise UserError(f"{path}: config field {k!r} is not a field of DadsConfig (`doi dads train`'s config)")
-    want = _type_name(hints[k])  # None: a type this check does not know (from_dict then decides)
-    if want is not None and not _is_of(hints[k], v):
-      raise UserError(f"{path}: config field {k!r} is {v!r}, not {want}")
-  return configs.from_dict(DadsConfig, fields)
+  try:
+    return configs.from_dict(DadsConfig, fields)
+  except UserError as e:
+    raise UserError(f"{path}: {e}") from None
 
 
-def _is_of(hint, v) -> bool:
-  """Whether the JSON value `v` is one of a DadsConfig field of type `hint` (int, float, str, bool, Tuple[int, ...])."""
-  import typing
-  if typing.get_origin(hint) is tuple:
-    item = typing.get_args(hint)[0]
-    return isinstance(v, (list, tuple)) and all(_is_of(item, x) for x in v)
-  if hint is bool:
-    return isinstance(v, bool)
-  if hint is int:
-    return isinstance(v, int) and not isinstance(v, bool)
-  if hint is float:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-  return isinstance(v, hint)
-
-
-def _type_name(hint) -> str | None:
-  import typing
-  if typing.get_origin(hint) is tuple:
-    item = _type_name(typing.get_args(hint)[0])
-    return None if item is None else f"a list of {item}s"
-  names = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}
-  return names.get(hint)
-
-
-def is_dads_record(rec) -> bool:
-  """Whether a run folder's config.json record was written by `doi dads train`."""
-  return isinstance(rec, dict) and rec.get("command") == "doi dads train" and isinstance(rec.get("config"), dict)
+is_dads_record = runs.is_dads_record  # (doi_jax.dads.cli's name for it)
 
 
 def _last_record(path: Path) -> dict:
@@ -539,7 +500,7 @@ def load(run_dir, env=None) -> Skills:
   if not (run / "config.json").exists():
     raise UserError(f"{run}: no config.json; is it a finished `doi dads train` run folder?")
   rec = read_json(run / "config.json")
-  if is_doi_record(rec):
+  if runs.is_train_record(rec):
     raise UserError(f"{run} is a `doi train` (DOI) run folder, not a `doi dads train` one; `doi eval --run {run}` "
                     "evaluates it")
   if not is_dads_record(rec):
@@ -556,7 +517,6 @@ def load(run_dir, env=None) -> Skills:
   except UserError as e:  # a hand-edited config.json: a value out of range, an env that is not there
     raise UserError(f"{run / 'config.json'}: {e}") from None
   abstract = jax.eval_shape(lambda k: policy_tree(trainer.init(k)), jax.random.PRNGKey(0))
-  from doi_jax import runs
   with runs.Checkpoints(run / "policy", read_only=True) as ckpt:
     if ckpt.latest() is None:
       raise UserError(f"{run / 'policy'}: holds no checkpoint; train the run again (`doi dads train --force`)")

@@ -51,7 +51,8 @@ def other_command_folder(run: Path) -> str | None:
     rec = json.loads((run / "config.json").read_text())
   except (OSError, ValueError):
     return None
-  if isinstance(rec, dict) and rec.get("command") == "doi dads train":
+  from doi_jax.runs import is_dads_record
+  if is_dads_record(rec):
     return f"a `doi dads train` run: evaluate it with `doi dads eval --run {run}`"
   return None
 
