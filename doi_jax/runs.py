@@ -37,6 +37,20 @@ IGNORED_ON_RESUME = (PROVENANCE_KEY,)
 """Record keys that may differ between a run and its resumption (another machine, a later commit)."""
 
 
+def restore_target(tree: Any) -> Any:
+  """`tree` as an orbax restore target placed on this process's first device: every jax.ShapeDtypeStruct leaf
+  without a sharding (jax.eval_shape's results) gets a single-device one. Without it orbax places each array where
+  it was saved, so a checkpoint written on a GPU (device cuda:0) would not restore on a CPU, nor the reverse."""
+  import jax
+  device = jax.local_devices()[0]
+
+  def leaf(x):
+    if isinstance(x, jax.ShapeDtypeStruct) and getattr(x, "sharding", None) is None:
+      return jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=jax.sharding.SingleDeviceSharding(device))
+    return x
+  return jax.tree_util.tree_map(leaf, tree)
+
+
 # ------------------------------------------------------------------------------- checkpoints
 class Checkpoints:
   """orbax CheckpointManager over `path` (synchronous: a returned save is on disk).
@@ -67,7 +81,7 @@ class Checkpoints:
     self.mngr.wait_until_finished()
 
   def restore(self, step: int, target: Any) -> Any:
-    return self.mngr.restore(step, args=self.ocp.args.StandardRestore(target))
+    return self.mngr.restore(step, args=self.ocp.args.StandardRestore(restore_target(target)))
 
   def close(self) -> None:
     self.mngr.close()

@@ -290,3 +290,22 @@ def test_obstacle_probe_runs_the_datas_own_policies(collection):
   for bad in (last + 1, -7):
     with pytest.raises(UserError, match=rf"--data-policies {bad}: the collection has 6 checkpoints"):
       probe.data_policies(offline, out, bad, 2)
+
+
+@pytest.mark.parametrize("name", collect.shipped_sets())
+def test_every_shipped_set_restores_here(name):
+  # A set may have been trained on another kind of device (solo12_paper on a GPU: its arrays were saved with a
+  # cuda:0 sharding); its policies must restore on this one, with the networks its collect.json records.
+  import jax
+  from doi_jax.domino import trainer
+  src = collect.resolve_checkpoints(name)
+  cfg = collect.adopt_folder_networks(dataclasses.replace(NAMED["paper"], domino_checkpoints=name), src,
+                                      log=lambda _: None)
+  iters = json.loads((src / "done.json").read_text())["checkpoint_iters"]
+  env = trainer.make_env(cfg.env, cfg.command, cfg.episode_length)
+  pols = trainer.load_policies(trainer.Trainer(env, cfg.domino), src, iters)
+  assert len(pols) == len(iters) == 6
+  for pol in pols:
+    leaves = jax.tree_util.tree_leaves(pol)
+    assert leaves and all(np.all(np.isfinite(np.asarray(x, dtype=np.float64))) for x in leaves)
+  assert "solo12_paper" in collect.shipped_sets() and "solo12_cpu" in collect.shipped_sets()

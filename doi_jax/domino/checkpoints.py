@@ -73,7 +73,8 @@ class Checkpoints:
     step = self.portable.latest_step()
     if step is None:
       return None
-    got = self.portable.restore(step, args=ocp.args.StandardRestore(learner_tree(abstract_state)))
+    target = runs.restore_target(learner_tree(abstract_state))
+    got = self.portable.restore(step, args=ocp.args.StandardRestore(target))
     env_key = jax.random.fold_in(jnp.asarray(got["key"]), int(got["iteration"]))
     from doi_jax.domino.trainer import init_env_carry
     env = jax.jit(lambda k: init_env_carry(trainer.env, k, trainer.cfg.num_envs),
@@ -92,7 +93,7 @@ class Checkpoints:
 
   def restore_policy(self, abstract_tree, step: int):
     import orbax.checkpoint as ocp
-    return self.policies.restore(step, args=ocp.args.StandardRestore(abstract_tree))
+    return self.policies.restore(step, args=ocp.args.StandardRestore(runs.restore_target(abstract_tree)))
 
   def close(self):
     for m in (self.policies, self.resume, self.portable):
