@@ -22,8 +22,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import typing
-from typing import Any, Mapping, Sequence, TypeVar
+from typing import Any, Literal, Mapping, Sequence, TypeVar
+
+import numpy as np
 
 import tyro
 
@@ -100,11 +103,15 @@ def parse_command(cls: type[C], named: Mapping[str, Any], args: Sequence[str], p
   return tyro.cli(cls, default=cls(config=name, cfg=base), args=list(args), prog=prog, description=description)
 
 
-def replace(cfg: T, overrides: Mapping[str, Any]) -> T:
+def replace(cfg: T, overrides: Mapping[str, Any], prefix: str = "") -> T:
   """`cfg` with the fields in `overrides` replaced; a nested dataclass field takes a dict of its own overrides.
 
-  Lists become tuples, and numbers the field's type (ints for a float field): the same config as the command
-  line's. UserError for a name that is not a field."""
+  Every value is checked against its field's type before anything uses it (UserError naming the field): an int,
+  float, str or bool field takes a value of that type (NumPy scalars as Python's, an int for a float field; a
+  bool or a str is not a number, 2.5 or 16.0 not an integer; a path will do for a str), a `tuple[X, ...]` field a
+  list, tuple or array of them or one value (a 1-tuple), a Literal field one of its choices. Lists become tuples,
+  and ints floats where the field is a float: the same config as the command line's. UserError for a name that is
+  not a field."""
   if not overrides:
     return cfg
   cls = type(cfg)
@@ -116,9 +123,9 @@ def replace(cfg: T, overrides: Mapping[str, Any]) -> T:
       raise UserError(f"{k!r} is not a field of {cls.__name__}; known: {', '.join(sorted(fields))}")
     current = getattr(cfg, k)
     if dataclasses.is_dataclass(current) and isinstance(v, Mapping):
-      v = replace(current, v)
+      v = replace(current, v, prefix=f"{prefix}{k}.")
     else:
-      v = _coerce(hints.get(k), v)
+      v = _coerce(hints.get(k), v, prefix + k)
     kwargs[k] = v
   return dataclasses.replace(cfg, **kwargs)
 
@@ -136,20 +143,72 @@ def resolve(named: Mapping[str, T], config: "str | T", overrides: Mapping[str, A
   return name, replace(base, overrides or {})
 
 
-def _coerce(hint: Any, v: Any) -> Any:
-  def scalar(t, x):
-    if t is float and isinstance(x, int) and not isinstance(x, bool):
-      return float(x)
-    return x
-  origin = typing.get_origin(hint)
-  if origin is tuple and isinstance(v, (list, tuple)):
+def _plain(v: Any) -> Any:
+  """NumPy (and JAX) scalars as Python's, arrays as lists (a 0-d array as its scalar)."""
+  if isinstance(v, np.generic):
+    return v.item()
+  if not isinstance(v, (str, bytes)) and hasattr(v, "__array__") and hasattr(v, "shape"):
+    a = np.asarray(v)
+    return a.item() if a.ndim == 0 else a.tolist()
+  return v
+
+
+def _scalar(hint: Any, v: Any) -> tuple[bool, Any]:
+  """(whether `v` is a value of the scalar type `hint`, `v` as one: an int for a float field becomes a float)."""
+  v = _plain(v)
+  if typing.get_origin(hint) is Literal:
+    return any(v == a and type(v) is type(a) for a in typing.get_args(hint)), v
+  if hint is float and isinstance(v, (int, float)) and not isinstance(v, bool):
+    return True, float(v)
+  if hint is str and isinstance(v, os.PathLike):  # a path for a path field
+    return True, os.fspath(v)
+  if hint in (int, float, str, bool):
+    return _is_of(hint, v), v
+  return True, v  # a type this check does not know: the dataclass (its validate) decides
+
+
+def _coerce(hint: Any, v: Any, name: str) -> Any:
+  """`v` as a value of a field of type `hint` (see `replace`); UserError naming the field `name` otherwise."""
+  if dataclasses.is_dataclass(hint):
+    if not isinstance(v, hint):
+      raise UserError(f"config field {name!r} is {v!r}, not a dict of {hint.__name__}'s fields or a {hint.__name__}")
+    return v
+  if typing.get_origin(hint) is tuple:
     args = typing.get_args(hint)
-    if len(args) == 2 and args[1] is Ellipsis:
-      return tuple(scalar(args[0], x) for x in v)
-    if len(args) == len(v):
-      return tuple(scalar(t, x) for t, x in zip(args, v))
-    return tuple(v)
-  return scalar(hint, v)
+    v = _plain(v)
+    items = list(v) if isinstance(v, (list, tuple)) else [v]  # one value: a 1-tuple
+    types = [args[0]] * len(items) if len(args) == 2 and args[1] is Ellipsis else list(args)
+    want = _type_name(hint) or _tuple_name(args)
+    if len(types) != len(items):
+      raise UserError(f"config field {name!r} is {v!r}, not {want}")
+    out = []
+    for t, x in zip(types, items):
+      ok, x = _scalar(t, x)
+      if not ok:
+        raise UserError(f"config field {name!r} is {v!r}, not {want}" + (
+            f" ({x!r} is not {_type_name(t) or _choices(t)})" if isinstance(v, (list, tuple)) else ""))
+      out.append(x)
+    return tuple(out)
+  ok, v2 = _scalar(hint, v)
+  if not ok:
+    raise UserError(f"config field {name!r} is {v!r}, not {_type_name(hint) or _choices(hint)}")
+  return v2
+
+
+def _choices(hint: Any) -> str:
+  """How a message names the values of a Literal type (or the type itself)."""
+  if typing.get_origin(hint) is Literal:
+    return "one of " + ", ".join(repr(a) for a in typing.get_args(hint))
+  return getattr(hint, "__name__", str(hint))
+
+
+def _tuple_name(args: tuple) -> str:
+  """A fixed-length tuple type's name in a message: "a list of 2 numbers"."""
+  names = {_type_name(t) for t in args}
+  if len(names) == 1 and (one := names.pop()) is not None:
+    items = {"an integer": "integers", "a number": "numbers", "a string": "strings", "true or false": "booleans"}
+    return f"a list of {len(args)} {items.get(one, one)}"
+  return f"a list of {len(args)} values"
 
 
 def to_dict(cfg: Any) -> dict:

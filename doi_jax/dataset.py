@@ -30,6 +30,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import sys
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -41,6 +42,9 @@ from doi_jax.fileio import atomic_path
 FORMAT_VERSION = 1
 OFFLINE_REQUIRED = ("observations", "actions", "next_observations", "terminals", "timeouts")
 ACTION_TOLERANCE = 1e-5
+NEXT_OBS_MISMATCH_NOTE = 0.1
+"""Share of the rows inside episodes whose next_observations differ from the next row's observations above which
+the loader prints a note (the rows are then not one trajectory after another: shuffled, interleaved, subsampled)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -148,15 +152,24 @@ def _read(f, path: str, key: str, rank: int | None, kind: str) -> np.ndarray:
     if arr.dtype.kind not in ("f" if kind == "f" else "fiu"):
       raise UserError(f"{path}: {key!r} has dtype {arr.dtype}, expected " + (
           "floating point (the format stores float32)" if kind == "f" else "numbers"))
-    arr = arr.astype(np.float32, copy=False)
-    if not np.all(np.isfinite(arr)):
+    if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
       bad = np.argwhere(~np.isfinite(arr))[0]
       raise UserError(f"{path}: {key!r} has non-finite values (first at index {tuple(int(i) for i in bad)})")
+    big = np.finfo(np.float32).max
+    if arr.dtype.itemsize > 4 and arr.size and (arr.max() > big or arr.min() < -big):  # before the cast overflows
+      bad = np.argwhere(np.abs(arr) > big)[0]
+      raise UserError(f"{path}: {key!r} exceeds the float32 range (|x| <= {big:.4g}) that the format stores: "
+                      f"{arr[tuple(bad)].item()!r} at index {tuple(int(i) for i in bad)}")
+    arr = arr.astype(np.float32, copy=False)
   elif kind == "b":
     if arr.dtype.kind == "b":
       return arr
-    if arr.dtype.kind not in "fiu" or not np.all((arr == 0) | (arr == 1)):
+    if arr.dtype.kind not in "fiu":
       raise UserError(f"{path}: {key!r} must be boolean (or 0/1), got dtype {arr.dtype}")
+    bad = np.argwhere((arr != 0) & (arr != 1))
+    if bad.size:
+      raise UserError(f"{path}: {key!r} must be boolean (or 0/1), but holds the value {arr[tuple(bad[0])].item()!r} "
+                      f"(first at index {tuple(int(i) for i in bad[0])})")
     arr = arr.astype(bool)
   return arr
 
@@ -176,14 +189,48 @@ def _read_infos(f, path: str, n: int) -> dict[str, np.ndarray]:
     if arr.ndim == 0 or arr.shape[0] != n:
       raise UserError(f"{path}: 'infos/{name}' has {arr.shape[0] if arr.ndim else 0} rows, expected {n} "
                       f"(one per transition)")
+    if name == "is_expert":  # a flag: which rows are the expert's (`doi eval`'s Π ceiling and data expert)
+      if arr.ndim != 1 or arr.dtype.kind not in "biuf":
+        raise UserError(f"{path}: 'infos/is_expert' must be a 0/1 flag per row (bool [N]), got dtype {arr.dtype} "
+                        f"and shape {arr.shape}")
+      bad = np.flatnonzero((arr != 0) & (arr != 1))
+      if bad.size:
+        raise UserError(f"{path}: 'infos/is_expert' must be a 0/1 flag per row, but holds the value "
+                        f"{arr[bad[0]].item()!r} (first at row {int(bad[0])}, {bad.size} of {n} rows)")
     infos[name] = arr
   return infos
+
+
+def _holds_bool(value: Any) -> bool:
+  """Whether `value` is a boolean, or a list / array holding one."""
+  if isinstance(value, (bool, np.bool_)):
+    return True
+  if isinstance(value, (list, tuple)):
+    return any(_holds_bool(x) for x in value)
+  if isinstance(value, (str, bytes)) or not hasattr(value, "__array__"):
+    return False
+  arr = np.asarray(value)
+  return arr.dtype.kind == "b" or arr.dtype.kind == "O" and any(_holds_bool(x) for x in arr.ravel().tolist())
+
+
+def check_not_mask(value: Any, what: str) -> None:
+  """UserError naming `what` if `value` (a projection given as indices) is a boolean or holds booleans: a mask
+  would be read as the indices 0 and 1."""
+  if not _holds_bool(value):
+    return
+  arr = np.asarray(value)
+  shown = arr.tolist() if arr.dtype.kind == "b" else value
+  hint = (f" (this mask's: {','.join(map(str, np.flatnonzero(arr).tolist()))})"
+          if arr.dtype.kind == "b" and arr.ndim == 1 and arr.any() else "")
+  raise UserError(f"{what} {shown!r}: a projection is a list of observation column indices, not a boolean mask; "
+                  f"give the indices of the columns{hint}")
 
 
 def _projection(attrs: Mapping[str, Any], path: str, obs_dim: int, key: str = "projection") -> np.ndarray | None:
   """The attribute `key` (`projection` or `disc_projection`) as validated observation indices, None if absent."""
   if key not in attrs:
     return None
+  check_not_mask(attrs[key], f"{path}: attribute {key!r}")
   proj = np.asarray(attrs[key])
   if proj.ndim == 0:
     proj = proj[None]
@@ -256,11 +303,43 @@ def _offline_from(f, path: str) -> OfflineData:
   _check_format_version(attrs, path)
   proj = _projection(attrs, path, d)
   _projection(attrs, path, d, "disc_projection")
+  _note(structure_notes(path, obs, next_obs, terminals, timeouts))
   return OfflineData(
       path=path, observations=obs, actions=np.clip(actions, -1.0, 1.0), next_observations=next_obs,
       terminals=terminals, timeouts=timeouts, init_mask=episode_starts(terminals, timeouts),
       projection=np.arange(d, dtype=np.int32) if proj is None else proj,
       rewards=rewards, infos=infos, attrs=attrs)
+
+
+def structure_notes(path: str, obs: np.ndarray, next_obs: np.ndarray, terminals: np.ndarray,
+                    timeouts: np.ndarray, chunk: int = 65536) -> list[str]:
+  """Notes (not errors) on rows that do not read as episodes of transitions: no episode end before the last row,
+  or next_observations[i] != observations[i + 1] inside episodes on more than NEXT_OBS_MISMATCH_NOTE of the rows
+  (relative tolerance 1e-5). Vectorised, in chunks of `chunk` rows."""
+  n = obs.shape[0]
+  ends = np.logical_or(terminals, timeouts)
+  notes = []
+  if n > 1 and not ends[:-1].any():
+    last = " but the last row" if ends[-1] else ""
+    notes.append(f"{path}: no episode ends (terminals/timeouts all 0{last}): the whole file is read as one episode")
+  inside = np.flatnonzero(~ends[:-1])  # rows i whose successor i + 1 is the same episode's next row
+  if inside.size:
+    differ = 0
+    for lo in range(0, inside.size, chunk):
+      i = inside[lo:lo + chunk]
+      a, b = next_obs[i], obs[i + 1]
+      differ += int(np.any(np.abs(a - b) > 1e-6 + 1e-5 * np.abs(b), axis=1).sum())
+    if differ > NEXT_OBS_MISMATCH_NOTE * inside.size:
+      notes.append(f"{path}: next_observations differ from the next row's observations within episodes on "
+                   f"{100 * differ / inside.size:.0f} % of rows ({differ} of {inside.size}): are the rows in episode "
+                   f"order, one transition after another, with terminals/timeouts marking each episode's end?")
+  return notes
+
+
+def _note(lines: list[str]) -> None:
+  """Prints notes on stderr, as the readers of doi_jax/external_data/ do."""
+  for line in lines:
+    print(f"note: {line}", file=sys.stderr)
 
 
 def _check_format_version(attrs: dict, path: str) -> None:
@@ -326,6 +405,8 @@ def load_pair(data_dir: str | os.PathLike, *, expert: str | os.PathLike | None =
     raise UserError(f"data folder {str(d)!r} does not exist (expected offline.hdf5 and expert.hdf5 in it)")
   if expert is not None and expert_share is not None:
     raise UserError("give the expert states D_E one way: an expert file or folder, or a share of D_O's episodes")
+  if expert_share is not None:
+    expert_share = external_data.check_share(expert_share)  # before anything is read
   members = any((d / n).exists() for n in ("offline.hdf5", "offline"))
   folder = d.is_dir() and (members or not external_data.is_minari_folder(d))
   if folder:
@@ -342,7 +423,10 @@ def load_pair(data_dir: str | os.PathLike, *, expert: str | os.PathLike | None =
 def _encode_attr(v: Any) -> Any:
   """HDF5 attributes hold numbers, strings and flat arrays; anything else is stored as JSON."""
   import h5py
-  if isinstance(v, (list, tuple)) and v and all(isinstance(x, (int, np.integer)) for x in v):
+  if isinstance(v, (list, tuple)) and v and all(isinstance(x, (bool, np.bool_)) for x in v):
+    return np.asarray(v, dtype=bool)
+  if isinstance(v, (list, tuple)) and v and all(isinstance(x, (int, np.integer)) and not isinstance(x, bool)
+                                                for x in v):
     return np.asarray(v, dtype=np.int64)
   if isinstance(v, (list, tuple)) and v and all(isinstance(x, str) for x in v):
     return np.asarray(v, dtype=h5py.string_dtype())
@@ -366,6 +450,9 @@ class DatasetWriter:
                chunk_rows: int = 65536):
     self.path = Path(path)
     self.attrs = dict(attrs or {})
+    for key in ("projection", "disc_projection"):
+      if key in self.attrs:
+        check_not_mask(self.attrs[key], f"{self.path}: attribute {key!r}")
     self.attrs.setdefault("format_version", FORMAT_VERSION)
     self.chunk_rows = chunk_rows
     self.rows = 0

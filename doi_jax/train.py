@@ -148,8 +148,8 @@ def main(argv: list[str] | None = None) -> int:
 def fit_dataset(data: str | os.PathLike, out: str | os.PathLike, config: str | DOIConfig = "default", *,
                 config_name: str | None = None, progress: bool = True, num_devices: int | None = None,
                 stop_after: int | None = None, expert: str | os.PathLike | None = None,
-                expert_share: float | None = None, projection: str | Sequence[int] | None = None,
-                disc_projection: str | Sequence[int] | None = None, **overrides) -> dict:
+                expert_share: float | None = None, projection: str | int | Sequence[int] | None = None,
+                disc_projection: str | int | Sequence[int] | None = None, **overrides) -> dict:
   """Trains (or resumes) DOI on the dataset folder `data` into the run folder `out`: `doi train` from Python.
 
   config: a named config (`"default"`, `"paper"`) or a DOIConfig; `overrides` replace its fields
@@ -157,14 +157,22 @@ def fit_dataset(data: str | os.PathLike, out: str | os.PathLike, config: str | D
   first (UserError, nothing written); a run folder holding another run is refused, the same run resumes.
   `config_name` records the name when `config` is an instance. `expert` / `expert_share`: D_E from another file
   or folder, or from D_O's best episodes (see `dataset.load_pair`). `projection`: Π(s)'s observation columns
-  ("0,1,5" or [0, 1, 5]) instead of the dataset's `projection` attribute; `disc_projection`: the columns the
-  discriminator sees instead of Π(s)'s. Returns {"outer_step", "log_eta" [E, Z, N],
-  "log_eta_expert" [N], "states"} of the end (`stop_after`: stop once that many outer steps are saved).
+  ("0,1,5", [0, 1, 5], an integer array or one integer; not a boolean mask) instead of the dataset's `projection`
+  attribute; `disc_projection`: the columns the discriminator sees instead of Π(s)'s. Returns {"outer_step",
+  "log_eta" [E, Z, N], "log_eta_expert" [N], "states"} of the end (`stop_after`: stop once that many outer steps
+  are saved).
   """
   name, cfg = configs.resolve(NAMED, config, overrides)
   cfg.validate()
   if disc_projection is not None and cfg.variant != "doi":
     raise UserError(f"--disc-projection: --variant {cfg.variant} has no discriminator; leave the option out")
+  for value, option in ((projection, "--projection"), (disc_projection, "--disc-projection")):
+    if value is not None:  # the form (not yet the range) before the dataset is read
+      from doi_jax.external_data import parse_projection
+      parse_projection(_column_text(value, option), what=option)
+  if expert_share is not None:
+    from doi_jax.external_data import check_share
+    check_share(expert_share)
   check_out_folder(out)  # before the dataset is read: a path through a file fails at once
   maybe_initialize_distributed()
   from doi_jax.dataset import load_pair
@@ -178,11 +186,29 @@ def fit_dataset(data: str | os.PathLike, out: str | os.PathLike, config: str | D
              expert_source={"expert": None if expert is None else str(expert), "expert_share": expert_share})
 
 
-def _columns(offline, columns: str | Sequence[int], option: str) -> list[int]:
+def _column_text(columns: str | int | Sequence[int], option: str) -> str:
+  """Observation columns given as "0,1,5", one integer or a sequence (array) of integers, as "0,1,5"; UserError
+  naming `option` for anything else (a boolean mask, floats, strings)."""
+  from doi_jax.dataset import check_not_mask
+  if isinstance(columns, str):
+    return columns
+  check_not_mask(columns, option)
+  try:
+    arr = np.asarray(columns)
+  except (TypeError, ValueError):
+    arr = np.asarray(None)
+  if arr.ndim == 0 and arr.dtype.kind in "iu":
+    arr = arr[None]
+  if arr.ndim != 1 or arr.dtype.kind not in "iu":
+    raise UserError(f"{option} {columns!r}: expected observation column indices, as \"0,1,5\" or a list of "
+                    f"integers")
+  return ",".join(str(int(i)) for i in arr)
+
+
+def _columns(offline, columns: str | int | Sequence[int], option: str) -> list[int]:
   """Observation columns given as "0,1,5" or a sequence, checked against `offline`; UserError naming `option`."""
   from doi_jax.external_data import parse_projection
-  text = columns if isinstance(columns, str) else ",".join(str(int(i)) for i in columns)
-  return parse_projection(text, offline.obs_dim, what=option)
+  return parse_projection(_column_text(columns, option), offline.obs_dim, what=option)
 
 
 def with_projection(offline, projection: str | Sequence[int]):

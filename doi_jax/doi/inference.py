@@ -38,10 +38,10 @@ def make_inference_fn(policy_params: Any, obs_mean, obs_std, *, act_dim: int, hi
 
   def policy_apply(obs, eps_index, skill, key=None):
     # Out-of-range indices would be clamped (eps_index) or give a zero one-hot (skill) without a word: refused
-    # where they are plain Python or NumPy integers (traced values, under jit or vmap, cannot be checked).
+    # where they are concrete (Python, NumPy or JAX integers and integer arrays; traced values, under jit or vmap,
+    # cannot be checked).
     for name, v, n in (("eps_index", eps_index, num_entries), ("skill", skill, num_skills)):
-      if isinstance(v, (int, np.integer)) and not 0 <= int(v) < n:
-        raise IndexError(f"policy_apply: {name} {int(v)} out of range: the run has {n} (0 … {n - 1})")
+      _check_index(name, v, n)
     obs = jnp.asarray(obs, jnp.float32)
     params = jax.tree.map(lambda x: x[eps_index], policy_params)
     onehot = jnp.broadcast_to(jax.nn.one_hot(skill, num_skills, dtype=obs.dtype), obs.shape[:-1] + (num_skills,))
@@ -49,6 +49,22 @@ def make_inference_fn(policy_params: Any, obs_mean, obs_std, *, act_dim: int, hi
     return tanh_gaussian_sample(m, s, key)
 
   return policy_apply
+
+
+def _check_index(name: str, v: Any, n: int) -> None:
+  """IndexError unless every value of the concrete integer (array) `v` lies in [0, n); traced values pass."""
+  if isinstance(v, jax.core.Tracer):
+    return
+  if isinstance(v, (int, np.integer)):
+    bad = None if 0 <= int(v) < n else int(v)
+  elif isinstance(v, (np.ndarray, jax.Array)) and np.issubdtype(v.dtype, np.integer):
+    a = np.asarray(v)
+    out = (a < 0) | (a >= n)
+    bad = int(a[out].flat[0]) if out.any() else None
+  else:
+    return
+  if bad is not None:
+    raise IndexError(f"policy_apply: {name} {bad} out of range: the run has {n} (0 … {n - 1})")
 
 
 def make_expert_inference_fn(expert_params: Any, obs_mean, obs_std, *, act_dim: int,

@@ -38,14 +38,14 @@ def offline_metrics(ratios: dict[str, np.ndarray], offline=None, expert_data=Non
     shares = []
     for key in ("skill", "checkpoint", "is_expert", "source"):
       if key in offline.infos and offline.infos[key].ndim == 1:
-        lab = np.asarray(offline.infos[key]).astype(np.int64)
-        labels = np.unique(lab)
-        if len(labels) > 64:  # not a categorical label
+        by = label_rows(offline.infos[key])
+        if by is None:  # not a categorical label
           continue
-        share = np.stack([eta[:, :, lab == b].sum(axis=2) for b in labels], axis=-1) / eta.shape[2]
-        expert = np.array([ratios["eta_expert"][lab == b].sum() for b in labels]) / eta.shape[2]
-        rows = np.array([np.mean(lab == b) for b in labels])
-        shares.append({"by": f"infos/{key}", "labels": labels.tolist(), "share": share.tolist(),
+        labels, masks = by
+        share = np.stack([eta[:, :, m].sum(axis=2) for m in masks], axis=-1) / eta.shape[2]
+        expert = np.array([ratios["eta_expert"][m].sum() for m in masks]) / eta.shape[2]
+        rows = np.array([np.mean(m) for m in masks])
+        shares.append({"by": f"infos/{key}", "labels": labels, "share": share.tolist(),
                        "expert_share": expert.tolist(), "row_share": rows.tolist()})
     out["behaviour_share"] = shares or None
     if expert_data is not None and "is_expert" in offline.infos and offline.infos["is_expert"].ndim == 1:
@@ -56,6 +56,43 @@ def offline_metrics(ratios: dict[str, np.ndarray], offline=None, expert_data=Non
           "k": PI_CEILING_K, "expert_rows_eta_share": float(ratios["eta_expert"][is_exp].sum() / eta.shape[2]),
           "share": expert_row_ceiling(p_off, is_exp, p_ex, k=PI_CEILING_K)}
   return out
+
+
+MAX_LABELS = 64  # more distinct values than this: not a categorical label (no share table)
+
+
+def label_rows(values: np.ndarray) -> tuple[list, list[np.ndarray]] | None:
+  """(labels, a row mask per label) of a per-row label array (infos/skill, /source, ...), None if it has more than
+  MAX_LABELS distinct values or is no label (a complex or structured dtype). The labels are JSON-ready: ints for
+  integer, boolean and integral float labels, floats for other numbers, strings for strings and bytes (decoded);
+  NaN rows are the label "nan"."""
+  values = np.asarray(values)
+  if values.dtype.kind in "SO":  # bytes (h5py's fixed or variable-length strings) or objects: by their text
+    values = np.array([x.decode("utf-8", "replace") if isinstance(x, bytes) else str(x) for x in values.tolist()])
+  labels, masks = [], []
+  if values.dtype.kind == "f":
+    nan = np.isnan(values)
+    finite = values[~nan]
+    integral = bool(np.all(finite == np.round(finite)))
+    uniq = np.unique(finite)
+    if uniq.size + bool(nan.any()) > MAX_LABELS:
+      return None
+    for u in uniq:
+      labels.append(int(u) if integral else float(u))
+      masks.append(values == u)  # never true on a NaN row
+    if nan.any():
+      labels.append("nan")
+      masks.append(nan)
+    return labels, masks
+  if values.dtype.kind not in "biuU":
+    return None
+  uniq = np.unique(values)
+  if uniq.size > MAX_LABELS:
+    return None
+  for u in uniq:
+    labels.append(str(u) if values.dtype.kind == "U" else int(u))
+    masks.append(values == u)
+  return labels, masks
 
 
 def data_expert_return(offline) -> dict | None:

@@ -51,9 +51,9 @@ from doi_jax.external_data.d4rl import read_d4rl
 from doi_jax.external_data.minari import read_minari
 
 __all__ = [
-    "FORMATS", "PROG", "Source", "choose_projection", "convert", "detect", "expert_share", "is_minari_folder",
-    "load_expert", "load_offline", "main", "parse_projection", "read_d4rl", "read_minari", "read_source",
-    "registry_projection", "single_source_message", "validate"]
+    "FORMATS", "PROG", "Source", "check_share", "choose_projection", "convert", "detect", "expert_share",
+    "is_minari_folder", "load_expert", "load_offline", "main", "parse_projection", "read_d4rl", "read_minari",
+    "read_source", "registry_projection", "single_source_message", "validate"]
 
 PROG = "doi convert"
 FORMATS = ("d4rl", "minari")
@@ -211,12 +211,21 @@ def load_expert(path: str | Path, fmt: str | None, offline: dataset.OfflineData)
   return dataclasses.replace(expert, attrs={k: v for k, v in src.attrs.items() if k != "obs_names"})
 
 
+def check_share(share: Any) -> float:
+  """`share` (a Python or NumPy number) as a float in (0, 1]; UserError naming --expert-share otherwise (a bool is
+  no fraction)."""
+  number = isinstance(share, (int, float, np.integer, np.floating)) and not isinstance(share, (bool, np.bool_))
+  if not (number and 0.0 < float(share) <= 1.0):
+    raise UserError(f"--expert-share {share!r}: must be a fraction in (0, 1]" + (
+        " (a number, not a boolean)" if isinstance(share, (bool, np.bool_)) else ""))
+  return float(share)
+
+
 def expert_share(offline: dataset.OfflineData, share: float) -> tuple[dataset.OfflineData, dataset.ExpertData]:
   """D_E = the states of the ceil(share · episodes) episodes of D_O with the highest return (sum of `rewards`).
 
   They stay in D_O, marked by infos/is_expert (which `doi eval` reads). Returns (D_O, D_E)."""
-  if not (isinstance(share, (int, float)) and 0.0 < share <= 1.0):
-    raise UserError(f"--expert-share {share!r}: must be a fraction in (0, 1]")
+  share = check_share(share)
   if offline.rewards is None:
     raise UserError(f"{offline.path}: no 'rewards': --expert-share ranks episodes by return; give the expert states "
                     f"as a file or folder instead (--expert)")
@@ -267,6 +276,8 @@ def convert(src: str | Path, out: str | Path, *, fmt: str | None = None, expert:
                     "return)")
   if isinstance(projection, str):
     projection = parse_projection(projection)
+  elif projection is not None:
+    dataset.check_not_mask(projection, "--projection")
   s = read_source(src_path, found, projection=projection, env=env)
   if projection is not None:
     parse_projection(",".join(map(str, projection)), s.obs_dim)  # the range, now that obs_dim is known

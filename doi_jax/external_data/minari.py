@@ -160,10 +160,7 @@ def read_minari(path: str | Path) -> Source:
     episodes = sorted((int(m.group(1)), k) for k in f.keys() if (m := _EPISODE.fullmatch(k)))
     if not episodes:
       raise UserError(f"{fpath}: no episode groups (episode_0, episode_1, ...): not a Minari dataset")
-    for key, expected in (("total_episodes", len(episodes)),):
-      if isinstance(meta.get(key), int) and meta[key] != expected:
-        raise UserError(f"{where}: {key} is {meta[key]} but {fpath} holds {expected} episode groups (an incomplete "
-                        f"download or copy?)")
+    _check_total(meta, "total_episodes", len(episodes), where, f"{fpath} holds {len(episodes)} episode groups")
     for ep_id, g in episodes:
       node = f[g]
       if not isinstance(node, h5py.Group):
@@ -218,6 +215,8 @@ def read_minari(path: str | Path) -> Source:
       parts["infos/episode"].append(np.full(steps, ep_id, np.int64))
       parts["infos/timestep"].append(np.arange(steps, dtype=np.int64))
       info_parts.append(_minari_infos(node.get("infos"), steps) if isinstance(node.get("infos"), h5py.Group) else {})
+  steps_total = sum(a.shape[0] for a in parts["actions"])
+  _check_total(meta, "total_steps", steps_total, where, f"its {len(episodes)} episodes hold {steps_total} steps")
   if not parts["observations"]:
     raise UserError(f"{fpath}: every episode is empty (0 steps): no transition to train on")
   arrays = {k: np.concatenate(v) for k, v in parts.items()}
@@ -246,6 +245,13 @@ def read_minari(path: str | Path) -> Source:
   if kept:
     attrs["source_metadata"] = json.dumps(kept, default=str)
   return Source(path=fpath, format="minari", arrays=arrays, attrs=attrs, notes=notes)
+
+
+def _check_total(meta: dict, key: str, found: int, where: str, what: str) -> None:
+  """UserError when the metadata's count `key` (total_episodes, total_steps) is not what the file holds."""
+  v = meta.get(key)
+  if isinstance(v, int) and not isinstance(v, bool) and v != found:
+    raise UserError(f"{where}: {key} is {v} but {what} (an incomplete download or copy?)")
 
 
 def _describe(names: list[str]) -> str:
