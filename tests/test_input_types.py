@@ -1,6 +1,6 @@
-"""Inputs found by a new user's review: each is refused with a UserError (IndexError for `policy_apply`) that names
-the field, file or key before anything is written, accepted where the meaning is plain (a NumPy scalar, one number
-for a list), or noted on stderr where the data may be meant as they are."""
+"""Inputs of the wrong type or meaning, from Python and in data files: each is refused with a UserError (IndexError
+for `policy_apply`) that names the field, file or key before anything is written, accepted where the meaning is
+plain (a NumPy scalar, one number for a list), or noted on stderr where the data may be meant as they are."""
 
 from __future__ import annotations
 
