@@ -48,13 +48,18 @@ class DOIConfig:
   from a walking policy as far as its ratios ask; `random` = a fresh initialisation (the paper's). The policy does
   not feed back into η_z, so this changes only how many BC steps a skill needs to do what its η_z weights: on the
   CPU default the ε = 0 skills' |vx − 1| went from 0.66–0.88 (random) to π_E's level (docs/why_policies_walk.md)."""
-  skill_value_init: Literal["zero", "random"] = "random"
-  """How the skill values V_z start: `random` = flax's initialisation; `zero` = the output layer's weights and bias
-  zero, so V_z ≡ 0 and, at σ = 1, e_z = log η_E: every skill starts with η_z = η_E, the optimum of ε = 0 (the skill
-  reward log η_E is R_E shaped by V_E, so V_z's optimum there is a constant), and Phase 1 learns only what the
-  discriminator term changes. A random V_z starts as a random shaping term that Phase 1's few steps do not remove.
-  On the CPU Walker2d mixture the ε = 0 skills scored 23-63 (normalised) with `random` and 72-97 with `zero` (seed 0;
-  no better at ε ≥ 0.5; experiments/results/d4rl_cpu/)."""
+  skill_value_init: Literal["zero", "random"] = "zero"
+  """How the skill values V_z start: `random` = flax's initialisation (the paper's); `zero` = the output layer's
+  weights and bias zero, so V_z ≡ 0 and, at σ = 1, e_z = log η_E: every skill starts with η_z = η_E, the optimum of
+  ε = 0 (the skill reward log η_E is R_E shaped by V_E, so V_z's optimum there is a constant), and Phase 1 learns
+  only what the discriminator term changes. A random V_z starts as a random shaping term that Phase 1's few steps do
+  not remove. On the CPU Walker2d mixture the ε = 0 skills scored 23-63 (normalised) with `random` and 72-97 with
+  `zero` (seed 0; no better at ε ≥ 0.5; experiments/results/d4rl_cpu/). On the CPU default's Solo12 data (same data,
+  same machine, seed 0) `zero` kept ε ≤ 2 as it was (every skill walking, 99-111 % of the data expert) and at ε = 4
+  made four skills walk at |vx − 1| 0.20-0.21 m/s instead of 0.47-0.49, with ψ distance 0.30 / 0.46 / 0.51 / 0.88
+  (random: 0.44 / 0.46 / 0.56 / 0.75), base-height spread 1.0 / 1.7 / 2.8 / 5.6 mm (1.3 / 1.5 / 2.5 / 4.2) and
+  return 106 / 104 / 100 / 96 % (106 / 104 / 104 / 87) for ε = 0 / 1 / 2 / 4. At paper scale the ε = 0 skills of a
+  run with `random` stayed at 78 % where π_E reached 83 % (experiments/results/paper_run/)."""
   bc_weight_clip: float = 0.0
   """If > 0: the weighted BC of π_E and of the skills weighs each row by min(η, C) instead of η (η has mean 1 over
   D_O; the ratios themselves, the discriminator's weights and every offline metric keep η). DICE ratios are heavy-
@@ -213,20 +218,21 @@ class DOIConfig:
 
 PAPER = DOIConfig()
 """The paper's scale: 350 outer × 200 gradient steps per phase, batch 512, 5 skills, 256-256 nets. Departures (measured
-in docs/why_policies_walk.md, docs/IMPLEMENTATION.md): λ_gp 0, skills that start as π_E, the skill reward eq. 19 / σ
-and its discriminator term × 10; `--gp-weight 10 --skill-policy-init random --skill-reward eq19 --disc-reward-scale 1`
-is the paper's recipe."""
+in docs/why_policies_walk.md, docs/IMPLEMENTATION.md): λ_gp 0, V_E trained 500000 steps, skills that start as π_E
+with V_z ≡ 0, the skill reward eq. 19 / σ and its discriminator term × 10; `--gp-weight 10 --skill-policy-init random
+--skill-value-init random --skill-reward eq19 --disc-reward-scale 1` is the paper's recipe."""
 
 DEFAULT = dataclasses.replace(
     PAPER,
     batch_size=256, outer_steps=40, grad_steps=100,
     classifier_steps=1500, expert_value_steps=2000, expert_policy_steps=60000,
     value_hidden=(64, 64), policy_hidden=(64, 64), disc_hidden=(64, 64), classifier_hidden=(64, 64),
-    value_lr=1e-3, disc_lr=1e-3, mu_lr=5e-3, checkpoint_every=10)
+    value_lr=1e-3, disc_lr=1e-3, mu_lr=5e-3, checkpoint_every=10, skill_value_init="random")
 """Finishes in about 2.5 min on 2 CPU cores on the default collection's 320k rows (small nets, fewer steps; the
 larger value/discriminator learning rates make up for the 9× fewer outer steps × K). π_E gets 60000 BC steps of its
 64-64 net (|vx − 1| 0.40–0.53 over three seeds with 15000, 0.235 with 60000: docs/why_policies_walk.md), and the
-skills start from it."""
+skills start from it. V_z starts random: the README's CPU results were measured so; `--skill-value-init zero`
+(`paper`'s) did as well or better on one seed (see skill_value_init)."""
 
 D4RL_CPU = dataclasses.replace(DEFAULT, expert_value_steps=50000)
 """`default` for the D4RL envs on 2 CPU cores: V_E trained 25× as long (about 25 s more). Their 1000-step episodes
