@@ -137,6 +137,19 @@ class TestShapes(chex.TestCase):
     fresh = np.asarray(tr.skill_log_ratios(tr.init_doi(jax.random.PRNGKey(1)), one, log_eta_e, data))
     assert np.abs(fresh - expected).max() > 1e-2
 
+  def test_paper_config_starts_every_skill_at_the_expert_ratios(self):
+    """The `paper` config (only its sizes made tiny) starts V_z at zero: every skill's η_z starts at η_E, the ε = 0
+    optimum. With a random V_z the paper-scale ε = 0 skills stayed below π_E (experiments/results/paper_run/)."""
+    from doi_jax.doi.config import NAMED
+    from doi_jax.doi.trainer import get_trainer
+    tr, data, log_eta_e = self.tr, self.data, self.log_eta_e
+    sizes = {f: getattr(TINY_CFG, f) for f in ("num_skills", "batch_size", "value_hidden", "policy_hidden",
+                                               "disc_hidden", "classifier_hidden", "disdain_members")}
+    tp = get_trainer(dataclasses.replace(NAMED["paper"], **sizes), tr.obs_dim, tr.act_dim, tr.proj_dim,
+                     tr.num_rows, tr.mesh)
+    got = np.asarray(tp.skill_log_ratios(tp.init_doi(jax.random.PRNGKey(1)), jnp.float32(1.0), log_eta_e, data))
+    np.testing.assert_allclose(got, np.broadcast_to(np.asarray(log_eta_e), got.shape), rtol=1e-4, atol=1e-4)
+
   def test_bc_weight_clip_caps_only_the_policies_weights(self):
     """bc_weight_clip C: the policies' BC weighs rows by min(η, C) — the same step as feeding clipped weights — while
     the discriminator in the same Phase-2 step still sees η; 0 leaves η as it is."""
