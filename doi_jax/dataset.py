@@ -166,12 +166,19 @@ def _read(f, path: str, key: str, rank: int | None, kind: str) -> np.ndarray:
       return arr
     if arr.dtype.kind not in "fiu":
       raise UserError(f"{path}: {key!r} must be boolean (or 0/1), got dtype {arr.dtype}")
-    bad = np.argwhere((arr != 0) & (arr != 1))
-    if bad.size:
-      raise UserError(f"{path}: {key!r} must be boolean (or 0/1), but holds the value {arr[tuple(bad[0])].item()!r} "
-                      f"(first at index {tuple(int(i) for i in bad[0])})")
+    _check_01(arr, f"{path}: {key!r} must be boolean (or 0/1)")
     arr = arr.astype(bool)
   return arr
+
+
+def _check_01(arr: np.ndarray, message: str, per_row: bool = False) -> None:
+  """UserError `message` + the first value that is neither 0 nor 1 and where it is (`per_row`: its row, and how many
+  of the rows hold such a value)."""
+  bad = np.argwhere((arr != 0) & (arr != 1))
+  if bad.size:
+    at = tuple(int(i) for i in bad[0])
+    where = f"row {at[0]}, {bad.shape[0]} of {arr.shape[0]} rows" if per_row else f"index {at}"
+    raise UserError(f"{message}, but holds the value {arr[at].item()!r} (first at {where})")
 
 
 def _read_infos(f, path: str, n: int) -> dict[str, np.ndarray]:
@@ -193,10 +200,7 @@ def _read_infos(f, path: str, n: int) -> dict[str, np.ndarray]:
       if arr.ndim != 1 or arr.dtype.kind not in "biuf":
         raise UserError(f"{path}: 'infos/is_expert' must be a 0/1 flag per row (bool [N]), got dtype {arr.dtype} "
                         f"and shape {arr.shape}")
-      bad = np.flatnonzero((arr != 0) & (arr != 1))
-      if bad.size:
-        raise UserError(f"{path}: 'infos/is_expert' must be a 0/1 flag per row, but holds the value "
-                        f"{arr[bad[0]].item()!r} (first at row {int(bad[0])}, {bad.size} of {n} rows)")
+      _check_01(arr, f"{path}: 'infos/is_expert' must be a 0/1 flag per row", per_row=True)
     infos[name] = arr
   return infos
 
@@ -303,7 +307,7 @@ def _offline_from(f, path: str) -> OfflineData:
   _check_format_version(attrs, path)
   proj = _projection(attrs, path, d)
   _projection(attrs, path, d, "disc_projection")
-  _note(structure_notes(path, obs, next_obs, terminals, timeouts))
+  print_notes(structure_notes(path, obs, next_obs, terminals, timeouts))
   return OfflineData(
       path=path, observations=obs, actions=np.clip(actions, -1.0, 1.0), next_observations=next_obs,
       terminals=terminals, timeouts=timeouts, init_mask=episode_starts(terminals, timeouts),
@@ -336,8 +340,8 @@ def structure_notes(path: str, obs: np.ndarray, next_obs: np.ndarray, terminals:
   return notes
 
 
-def _note(lines: list[str]) -> None:
-  """Prints notes on stderr, as the readers of doi_jax/external_data/ do."""
+def print_notes(lines) -> None:
+  """Prints notes (not errors) on the data on stderr, one `note: ...` line each (also doi_jax/external_data/'s)."""
   for line in lines:
     print(f"note: {line}", file=sys.stderr)
 

@@ -39,7 +39,7 @@ class DOIConfig:
   expert_value_steps: int = 500000
   """Pre-compute: gradient steps of Phase 1 with R_E (gives V_E and η_E). SMODICE trains its value for 1M steps; with
   20000 the paper-scale π_E walked at |vx − 1| 0.15 m/s and 77 % of the data expert's return, with 100000 at 0.11-0.12
-  and 87-89 %, with 500000 at 0.10 and 93 % (one H100, 1M rows: 64 s; experiments/results/paper_run/)."""
+  and 87-89 %, with 500000 at 0.10 and 93 % (one H100, 1M rows: a 64 s pre-compute; experiments/results/paper_run/)."""
   expert_policy_steps: int = 20000
   """Pre-compute: gradient steps of η_E-weighted BC (the SMODICE expert π_E)."""
   skill_policy_init: Literal["expert", "random"] = "expert"

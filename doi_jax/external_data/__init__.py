@@ -186,17 +186,12 @@ def validate(src: Source) -> dataset.OfflineData:
     return dataset._offline_from(f, src.path)
 
 
-def _note(lines: Sequence[str]) -> None:
-  for line in lines:
-    print(f"note: {line}", file=sys.stderr)
-
-
 def load_offline(path: str | Path, fmt: str | None = None,
                  projection: Sequence[int] | None = None) -> dataset.OfflineData:
   """D_O from a D4RL file or Minari folder, validated as a native file; the conversion's notes go to stderr."""
   src = read_source(path, fmt, projection)
   offline = validate(src)
-  _note(src.notes)
+  dataset.print_notes(src.notes)
   return offline
 
 
@@ -237,8 +232,9 @@ def expert_share(offline: dataset.OfflineData, share: float) -> tuple[dataset.Of
   infos = dict(offline.infos, is_expert=mask)
   attrs = dict(offline.attrs, expert_share=float(share))
   offline = dataclasses.replace(offline, infos=infos, attrs=attrs)
-  _note([f"{offline.path}: D_E = the states of the {k} of {returns.size} episodes with the highest return "
-         f"({int(mask.sum())} rows; returns {float(returns[top].min()):.4g} to {float(returns[top].max()):.4g})"])
+  dataset.print_notes([
+      f"{offline.path}: D_E = the states of the {k} of {returns.size} episodes with the highest return "
+      f"({int(mask.sum())} rows; returns {float(returns[top].min()):.4g} to {float(returns[top].max()):.4g})"])
   expert = dataset.ExpertData(
       path=f"{offline.path} (top {share:g} of episodes by return)", observations=offline.observations[mask],
       infos={}, attrs={"expert_share": float(share), "source": offline.attrs.get("source", offline.path)})
@@ -286,7 +282,7 @@ def convert(src: str | Path, out: str | Path, *, fmt: str | None = None, expert:
     offline, ex = expert_share(offline, share)
   else:
     ex = dataset.load_expert(expert, offline)
-  _note(s.notes)
+  dataset.print_notes(s.notes)
   proj = [int(i) for i in offline.projection]
   off_arrays = {"observations": offline.observations, "actions": offline.actions,
                 "next_observations": offline.next_observations, "terminals": offline.terminals,
