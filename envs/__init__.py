@@ -218,7 +218,7 @@ def _named_parameters(fn: Callable[..., Any]) -> set[str] | None:
 # name -> defaults that differ from LocomotionConfig's
 _SOLO12_DEFAULTS: dict[str, dict[str, Any]] = {
     "solo12_locomotion": {},
-    "solo12_obstacle": {"obstacle_height": 0.1, "obstacle_width": 0.3},  # as `doi eval`'s obstacle test
+    "solo12_obstacle": {"obstacle_height": 0.05, "obstacle_width": 0.3},  # as `doi eval`'s obstacle test
 }
 
 
@@ -243,7 +243,7 @@ def _make_solo12(name: str, /, **config_overrides: Any):
     if isinstance(kwargs.get(k), list):
       kwargs[k] = tuple(kwargs[k])
   if name == "solo12_obstacle" and kwargs.get("obstacle_height") is None:
-    raise UserError("env 'solo12_obstacle' needs obstacle_height (m), e.g. 0.1")
+    raise UserError("env 'solo12_obstacle' needs obstacle_height (m), e.g. 0.05")
   return Solo12Locomotion(LocomotionConfig(**kwargs))
 
 

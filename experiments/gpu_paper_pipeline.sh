@@ -11,6 +11,7 @@
 # Environment (optional): CONFIG (paper), DATA (data/$CONFIG), RUN (runs/$CONFIG), and extra
 # options COLLECT_ARGS, TRAIN_ARGS, EVAL_ARGS (word-split), e.g.
 #   COLLECT_ARGS="--domino.num-iterations 1200 --domino.checkpoint-iters 0 30 60 300 900 1200"
+# PROBE_HEIGHTS (word-split, default "0.05 0.1"): the box heights of the data-policy probe.
 # STUDY_ARGS (e.g. "--gp-weights 10 1 0 --reward-scales 1 4") adds a stage after collect:
 # experiments/expert_ratio_study.py on the data, results in $DATA/expert_ratio_study.json (and $OUT).
 # Carry .whl (and .gl, from experiments/make_gl_loader.sh, where the machine lacks a GL loader for EGL).
@@ -53,7 +54,7 @@ stage collect "$DATA/expert.hdf5" $PY -m doi_jax.cli collect --config "$CONFIG" 
   && stage eval "$RUN/report.md" $PY -m doi_jax.cli eval --run "$RUN" --data "$DATA" \
        --episodes 64 --obstacle-episodes 64 --video-format gif ${EVAL_ARGS:-} \
   && stage probe "$RUN/obstacle_data_policies.json" $PY experiments/obstacle_geometry.py --run "$RUN" \
-       --data "$DATA" --heights 0.1 --widths 0.3 0.6 --episodes 64 --data-policies -1 \
+       --data "$DATA" --heights ${PROBE_HEIGHTS:-0.05 0.1} --widths 0.3 0.6 --episodes 64 --data-policies -1 \
        --out "$RUN/obstacle_data_policies.json"
 files=()
 for f in "$DATA/training/metrics.jsonl" "$DATA/collect.json" "$RUN/config.json" "$RUN/metrics.jsonl" \

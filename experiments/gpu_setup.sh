@@ -7,7 +7,7 @@ export PYTHONPATH=/tmp/site:$PWD
 if ! _missing=$(python3 -c "
 import importlib.util as u
 need = ('tyro', 'docstring_parser', 'typeguard', 'OpenGL', 'mujoco', 'brax', 'flax', 'optax',
-        'orbax.checkpoint', 'chex', 'tensorboardX', 'h5py', 'tqdm', 'imageio')
+        'orbax.checkpoint', 'tensorstore', 'chex', 'tensorboardX', 'h5py', 'tqdm', 'imageio')
 print(' '.join(n for n in need if u.find_spec(n.split('.')[0]) is None))" 2>&1) || [ -n "$_missing" ]; then
   echo "gpu_setup: the wheel kit in .whl lacks: ${_missing} (make it with tools/gpu_wheels.sh)" >&2; return 1
 fi

@@ -139,7 +139,7 @@ class TestShapes(chex.TestCase):
 
   def test_paper_config_starts_every_skill_at_the_expert_ratios(self):
     """The `paper` config (only its sizes made tiny) starts V_z at zero: every skill's η_z starts at η_E, the ε = 0
-    optimum. With a random V_z the paper-scale ε = 0 skills stayed below π_E (experiments/results/paper_run/)."""
+    optimum. With a random V_z the paper-scale ε = 0 skills stayed below π_E (experiments/results/paper_run_ve20k/)."""
     from doi_jax.doi.config import NAMED
     from doi_jax.doi.trainer import get_trainer
     tr, data, log_eta_e = self.tr, self.data, self.log_eta_e

@@ -156,14 +156,16 @@ def test_episodes_too_short_to_reach_the_box_are_noted():
 
 
 def test_obstacle_boxes_are_low_and_of_each_width():
-  """The obstacle test's boxes: `--obstacle-height` high (0.1 m, low enough to step over), each of
-  `--obstacle-widths` wide (0.3 and 0.6 m), built into the obstacle env as asked; bad sizes are refused by name."""
+  """The obstacle test's boxes: `--obstacle-height` high (0.05 m, a step: at 0.1 m × 0.6 m nothing in the paper
+  data passes), each of `--obstacle-widths` wide (0.3 and 0.6 m), built into the obstacle env as asked (the env's
+  own default the same box); bad sizes are refused by name."""
   cfg = evaluate.parse(["--run", "r"])
-  assert cfg.obstacle_height == 0.1 and cfg.obstacle_widths == (0.3, 0.6)
+  assert cfg.obstacle_height == 0.05 and cfg.obstacle_widths == (0.3, 0.6)
   env = evaluate.make_env("solo12_obstacle", {}, 0, obstacle_height=cfg.obstacle_height, obstacle_width=0.6)
-  assert (env.config.obstacle_height, env.config.obstacle_width) == (0.1, 0.6)
+  assert (env.config.obstacle_height, env.config.obstacle_width) == (0.05, 0.6)
   box = env.mj_model.geom("obstacle")
-  np.testing.assert_allclose(box.size, [env.config.obstacle_depth / 2, 0.3, 0.05])
+  np.testing.assert_allclose(box.size, [env.config.obstacle_depth / 2, 0.3, 0.025])
+  assert evaluate.make_env("solo12_obstacle", {}, 0).config.obstacle_height == cfg.obstacle_height
   for bad, match in ((["--obstacle-height", "0"], "--obstacle-height must be a finite number > 0"),
                      (["--obstacle-height", "inf"], "--obstacle-height must be a finite number > 0 m, got inf"),
                      (["--obstacle-widths", "0.6", "-0.3"], "--obstacle-widths must all be finite .* got -0.3"),

@@ -14,10 +14,12 @@ cd "$(dirname "$0")/.."
 
 # What the GPU machines lack (checked against one with JAX 0.11.2 on Python 3.12). Not here on purpose:
 # imageio-ffmpeg (videos there are GIFs), mujoco-studio and glfw (mujoco imports and renders through EGL without
-# them), Flask and the rest of brax's viewer.
+# them), Flask and the rest of brax's viewer, and tensorstore (22 MB): the machines have 0.1.85, which the kit's
+# orbax-checkpoint wrote and restored checkpoints with (2026-12-23), and without it the kit and the project fit
+# one call's 64 MiB. Add it by name (`tools/gpu_wheels.sh tensorstore`) for a machine that lacks it.
 PACKAGES=(
   mujoco mujoco-core mujoco-mjx brax flax optax orbax-checkpoint chex
-  tensorstore ml-collections jaxopt etils treescope tensorboardx
+  ml-collections jaxopt etils treescope tensorboardx
   humanize simplejson aiofiles toolz trimesh msgpack
   tyro docstring-parser typeguard pyopengl
 )

@@ -39,7 +39,8 @@ class DOIConfig:
   expert_value_steps: int = 500000
   """Pre-compute: gradient steps of Phase 1 with R_E (gives V_E and η_E). SMODICE trains its value for 1M steps; with
   20000 the paper-scale π_E walked at |vx − 1| 0.15 m/s and 77 % of the data expert's return, with 100000 at 0.11-0.12
-  and 87-89 %, with 500000 at 0.10 and 93 % (one H100, 1M rows: a 64 s pre-compute; experiments/results/paper_run/)."""
+  and 87-89 %, with 500000 at 0.10 and 93 % (one H100, 1M rows: a 64 s pre-compute; experiments/results/paper_run_ve20k/). The run
+  with 500000 (experiments/results/paper_run/): π_E at 0.12 and 86 %, every ε = 0 skill at 83-86 %."""
   expert_policy_steps: int = 20000
   """Pre-compute: gradient steps of η_E-weighted BC (the SMODICE expert π_E)."""
   skill_policy_init: Literal["expert", "random"] = "expert"
@@ -59,7 +60,9 @@ class DOIConfig:
   made four skills walk at |vx − 1| 0.20-0.21 m/s instead of 0.47-0.49, with ψ distance 0.30 / 0.46 / 0.51 / 0.88
   (random: 0.44 / 0.46 / 0.56 / 0.75), base-height spread 1.0 / 1.7 / 2.8 / 5.6 mm (1.3 / 1.5 / 2.5 / 4.2) and
   return 106 / 104 / 100 / 96 % (106 / 104 / 104 / 87) for ε = 0 / 1 / 2 / 4. At paper scale the ε = 0 skills of a
-  run with `random` stayed at 78 % where π_E reached 83 % (experiments/results/paper_run/)."""
+  run with `random` stayed at 78 % where π_E reached 83 % (experiments/results/paper_run_ve20k/); with `zero` (and
+  500000 V_E steps) they reached 83-86 % beside π_E's 86 %, but the ψ distance no longer rose at ε = 4
+  (experiments/results/paper_run/)."""
   bc_weight_clip: float = 0.0
   """If > 0: the weighted BC of π_E and of the skills weighs each row by min(η, C) instead of η (η has mean 1 over
   D_O; the ratios themselves, the discriminator's weights and every offline metric keep η). DICE ratios are heavy-
