@@ -382,13 +382,15 @@ def test_ctrl_c_waits_for_the_block_and_an_ignored_sigint_stays_ignored():
   import signal
   from doi_jax import runs
   done = []
-  with pytest.raises(KeyboardInterrupt):
-    with runs.deferred_interrupt():
-      os.kill(os.getpid(), signal.SIGINT)
-      done.append(True)                     # the block finishes first
-  assert done == [True]
-  previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+  # Python's own Ctrl-C handler, also where the tests run as a background job (which starts with SIGINT ignored)
+  previous = signal.signal(signal.SIGINT, signal.default_int_handler)
   try:
+    with pytest.raises(KeyboardInterrupt):
+      with runs.deferred_interrupt():
+        os.kill(os.getpid(), signal.SIGINT)
+        done.append(True)                   # the block finishes first
+    assert done == [True]
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     with runs.deferred_interrupt():
       os.kill(os.getpid(), signal.SIGINT)   # ignored, as for a background job: nothing is raised
   finally:
