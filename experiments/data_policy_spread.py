@@ -50,11 +50,10 @@ def main(argv=None) -> int:
 
 def spread(args) -> int:
   import jax
-  import jax.numpy as jnp
   from doi_jax import evaluate, train
   from doi_jax.dataset import load_offline
   from doi_jax.evaluation.summaries import data_expert_return, summarise_online
-  from obstacle_geometry import data_policies
+  from obstacle_geometry import beside_expert, data_policies
 
   if args.episodes < 2:
     raise UserError(f"--episodes must be ≥ 2 (the intervals resample episodes), got {args.episodes}")
@@ -68,11 +67,7 @@ def spread(args) -> int:
   b = args.episodes
   apply, z, it = data_policies(off, data_dir, args.data_policies, b)
   p = z + 1  # the data's skills, then π_E
-
-  def act(obs, key=None):
-    o = obs.reshape((p, b) + obs.shape[1:])
-    a = apply(o[:-1])
-    return jnp.concatenate([a.reshape((-1,) + a.shape[2:]), trained.expert_apply(o[-1])], axis=0)
+  act = beside_expert(apply, trained.expert_apply, z, b)
 
   t0 = time.time()
   env = evaluate.make_env(env_name, settings, 0)

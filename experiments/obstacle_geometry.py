@@ -80,12 +80,7 @@ def probe(args) -> int:
     apply, z, it = data_policies(off, data_dir, args.data_policies, b)
     names = [f"data ckpt {it} skill {k}" for k in range(z)]
   p = z + 1  # the skills (or the data's policies), then π_E
-
-  def act(obs, key=None):
-    o = obs.reshape((p, b) + obs.shape[1:])
-    a = apply(o[:-1])
-    return jnp.concatenate([a.reshape((-1,) + a.shape[2:]), trained.expert_apply(o[-1])], axis=0)
-
+  act = beside_expert(apply, trained.expert_apply, z, b)
   names = names + ["SMODICE expert"]
   rows = []
   for h in args.heights:
@@ -112,6 +107,18 @@ def probe(args) -> int:
                               "episodes": b, "obstacle_distance": cfg.obstacle_distance,
                               "obstacle_depth": cfg.obstacle_depth, "rows": rows})
   return 0
+
+
+def beside_expert(apply, expert_apply, count: int, episodes: int):
+  """The rollout's actor `act(obs [(count + 1)·episodes, D], key) -> actions` for `count` policies side by side
+  (`apply(obs [count, episodes, D]) -> [count, episodes, A]`) and π_E last (`expert_apply(obs [episodes, D])`)."""
+  import jax.numpy as jnp
+
+  def act(obs, key=None):
+    o = obs.reshape((count + 1, episodes) + obs.shape[1:])
+    a = apply(o[:-1])
+    return jnp.concatenate([a.reshape((-1,) + a.shape[2:]), expert_apply(o[-1])], axis=0)
+  return act
 
 
 def data_policies(off, data_dir: Path, iteration: int, episodes: int):

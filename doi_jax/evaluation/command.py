@@ -56,7 +56,7 @@ class EvalConfig:
   """Height (m) of the boxes: a step, low enough to walk over. No policy that walks straight passes a box 0.3 m high,
   taller than Solo12's 0.25 m base, at any width, and at 0.1 m × 0.6 m no behaviour in the paper-recipe data does
   (its last DOMINO checkpoint's skills 0-5 %), so no skill imitating it can; at 0.05 m the data's skills pass the
-  0.6 m box in 8-88 % of the episodes against its expert's 36 %, so a skill can beat π_E there
+  0.6 m box in 8-86 % of the episodes against its expert's 36 %, so a skill can beat π_E there
   (experiments/obstacle_geometry.py). The wider box is the harder one."""
   obstacle_episodes: int = 0
   """Episodes per policy and box; 0 = `episodes`."""
