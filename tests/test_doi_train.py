@@ -200,6 +200,17 @@ class TestShapes(chex.TestCase):
     chex.assert_trees_all_close(new.value.params, ref.value.params)  # only the policies' batches differ
     diff = jax.tree.map(lambda a, b: float(jnp.abs(a - b).max()), new.policy.params, ref.policy.params)
     assert max(jax.tree.leaves(diff)) > 1e-6
+    # expert_bc_sampling "weighted": π_E as without resampling, the skills' batches still resampled
+    es_w, _, _ = tr.precompute_jit(jax.random.PRNGKey(0), data)
+    split = get_trainer(dataclasses.replace(cfg, expert_bc_sampling="weighted"), tr.obs_dim, tr.act_dim,
+                        tr.proj_dim, tr.num_rows, tr.mesh)
+    es_s, _, _ = split.precompute_jit(jax.random.PRNGKey(0), data)
+    chex.assert_trees_all_close(es_s.policy.params, es_w.policy.params)
+    diff = jax.tree.map(lambda a, b: float(jnp.abs(a - b).max()), es.policy.params, es_w.policy.params)
+    assert max(jax.tree.leaves(diff)) > 1e-6
+    new_s, _ = split.outer_step(st, jnp.int32(0), jnp.float32(1.0), jnp.float32(jnp.nan), log_eta_e, data,
+                                jax.random.PRNGKey(2))
+    chex.assert_trees_all_close(new_s.policy.params, new.policy.params)
 
   def test_phase_step_without_jit(self):
     """A phase step also runs op by op (jax.disable_jit), with the same shapes."""

@@ -79,6 +79,10 @@ class DOIConfig:
   them, and resampling removes that variance. w is η, or min(η, bc_weight_clip) if that is set. There π_E scored
   89 / 51 resampled against 78 / 0.5 weighted (seeds 1 / 2; the cap of 10: 111 / 112), on HalfCheetah 108 against
   100 (experiments/results/d4rl_cpu/)."""
+  expert_bc_sampling: Literal["weighted", "resample"] | None = None
+  """bc_sampling for π_E's BC alone (None: bc_sampling's). With `--bc-sampling resample --expert-bc-sampling
+  weighted` the skills follow their ratios while π_E is trained as before: on the Solo12 paper data π_E walked at
+  |vx − 1| 0.19 m/s weighted and 0.26 resampled (2 CPU cores, experiments/results/paper_data_cpu_disc/)."""
   value_hidden: tuple[int, ...] = (256, 256)
   """Hidden sizes of the value nets V_z and V_E (ReLU)."""
   policy_hidden: tuple[int, ...] = (256, 256)
@@ -266,7 +270,8 @@ def env_train_args(env: str | None) -> tuple[str, ...]:
 
 
 BEFORE_FIELD = {"skill_reward": "eq19", "skill_policy_init": "random", "skill_value_init": "random",
-                "bc_weight_clip": 0.0, "bc_sampling": "weighted"}
+                "bc_weight_clip": 0.0, "bc_sampling": "weighted",
+                "expert_bc_sampling": None}
 """Fields added since runs were first recorded, with the value that a record lacking them was trained under."""
 
 

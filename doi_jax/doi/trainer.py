@@ -301,7 +301,8 @@ class Trainer:
     log_eta_e = self.expert_log_ratios(es, data)
 
     bc_w = self.bc_weights(jnp.exp(log_eta_e))
-    cdf = jnp.cumsum(bc_w / jnp.max(bc_w)) if cfg.bc_sampling == "resample" else None
+    sampling = cfg.bc_sampling if cfg.expert_bc_sampling is None else cfg.expert_bc_sampling
+    cdf = jnp.cumsum(bc_w / jnp.max(bc_w)) if sampling == "resample" else None
 
     def bc_batch(k):
       if cdf is not None:  # rows ∝ w, unweighted
