@@ -225,6 +225,36 @@ def with_disc_projection(offline, columns: str | Sequence[int]):
   return dataclasses.replace(offline, attrs={**offline.attrs, "disc_projection_option": cols})
 
 
+def named_disc_columns(offline, names: Sequence[str]) -> list[int] | None:
+  """The observation columns of `offline` named by `names` (DOIConfig.disc_observations): a column whose name in
+  the dataset's `obs_names` attribute equals one of them or starts with one of them and `_`; None if the data
+  name none (no `obs_names`, or no match)."""
+  obs_names = offline.attrs.get("obs_names")
+  if not names or obs_names is None or len(obs_names) != offline.obs_dim:
+    return None
+  cols = [i for i, n in enumerate(str(n) for n in obs_names)
+          if any(n == p or n.startswith(p + "_") for p in names)]
+  return cols or None
+
+
+def with_config_disc_columns(cfg: DOIConfig, offline, announce=None):
+  """`offline` whose discriminator sees the columns of cfg.disc_observations, unless `--disc-projection` chose
+  (attrs["disc_projection_option"]), the variant has no discriminator, or the data name no such column (then the
+  dataset's `disc_projection` attribute / Π(s) stay, and `announce` says so)."""
+  if not cfg.disc_observations or cfg.variant != "doi" or "disc_projection_option" in offline.attrs:
+    return offline
+  cols = named_disc_columns(offline, cfg.disc_observations)
+  wanted = " ".join(cfg.disc_observations)
+  if cols is None:
+    from doi_jax.dataset import disc_projection_attr
+    kept = ("the dataset's disc_projection attribute" if disc_projection_attr(offline) is not None
+            else "Π(s)")
+    (announce or (lambda m: print(m, file=sys.stderr)))(f"note: {offline.path}: no observation is named {wanted} (the obs_names attribute), so the "
+             f"discriminator sees {kept}; --disc-observations or --disc-projection choose otherwise")
+    return offline
+  return with_disc_projection(offline, cols)
+
+
 def disc_projection_of(offline) -> np.ndarray | None:
   """The discriminator's observation columns when they are not Π(s)'s, else None: `with_disc_projection`'s
   (`--disc-projection`), else the dataset's `disc_projection` attribute."""
@@ -424,6 +454,7 @@ def fit(cfg: DOIConfig, offline, expert, run_dir: Path, *, config_name: str | No
   """
   import jax
   cfg.validate()
+  offline = with_config_disc_columns(cfg, offline)
   with jax.default_matmul_precision(cfg.matmul_precision):
     return _fit(cfg, offline, expert, Path(run_dir), config_name=config_name, data_dir=data_dir,
                 num_devices=num_devices, stop_after=stop_after, progress=progress, expert_source=expert_source)

@@ -11,6 +11,7 @@ import textwrap
 from pathlib import Path
 
 import chex
+import envs
 import h5py
 import jax
 import jax.numpy as jnp
@@ -389,6 +390,34 @@ def test_disc_projection_option_gives_the_discriminator_its_own_columns(data_dir
   with pytest.raises(UserError, match="--disc-projection: --variant smodice-dagger has no discriminator"):
     train.main(["--data", str(data_dir), "--out", str(tmp_path / "sd"), *TINY, "--variant", "smodice-dagger",
                 "--disc-projection", "0,1,3"])
+
+
+def test_disc_observations_pick_the_discriminators_columns_by_name(data_dir, tmp_path, capsys):
+  """DOIConfig.disc_observations: the discriminator sees the columns the dataset's obs_names give those names (a
+  name or its `_`-suffixed family), recorded as --disc-projection would be; --disc-projection wins; data naming no
+  such column keep Π(s) with a note. `paper` names Solo12's twelve joint angles; `default` and `d4rl` name none."""
+  import types
+  from doi_jax.doi.config import NAMED
+  run = tmp_path / "named"
+  assert cli_main(["train", "--data", str(data_dir), "--out", str(run), *TINY, "--disc-observations", "x", "y"]) == 0
+  rec = json.loads((run / "config.json").read_text())
+  assert rec["dataset"]["projection"] == [2, 3] and rec["dataset"]["disc_projection"] == [0, 1]
+  assert rec["config"]["disc_observations"] == ["x", "y"]
+  over = tmp_path / "over"
+  assert cli_main(["train", "--data", str(data_dir), "--out", str(over), *TINY, "--disc-observations", "x",
+                   "--disc-projection", "0,1,3"]) == 0
+  assert json.loads((over / "config.json").read_text())["dataset"]["disc_projection"] == [0, 1, 3]
+  capsys.readouterr()
+  none = tmp_path / "none"  # "v" names no column ("vx" is not "v_…")
+  assert cli_main(["train", "--data", str(data_dir), "--out", str(none), *TINY, "--disc-observations", "v"]) == 0
+  assert "no observation is named v" in capsys.readouterr().err
+  assert "disc_projection" not in json.loads((none / "config.json").read_text())["dataset"]
+  with pytest.raises(UserError, match="--disc-observations ' x'"):
+    train.main(["--data", str(data_dir), "--out", str(tmp_path / "bad"), *TINY, "--disc-observations", " x"])
+  solo = types.SimpleNamespace(attrs={"obs_names": envs.observation_names("solo12_locomotion")}, obs_dim=48)
+  assert train.named_disc_columns(solo, NAMED["paper"].disc_observations) == list(range(9, 21))
+  assert NAMED["default"].disc_observations == NAMED["d4rl"].disc_observations == ()
+  assert (NAMED["paper"].bc_sampling, NAMED["paper"].expert_bc_sampling) == ("resample", "weighted")
 
 
 def test_datasets_disc_projection_attribute_is_the_discriminators_default(data_dir, tmp_path):

@@ -40,7 +40,8 @@ class DOIConfig:
   """Pre-compute: gradient steps of Phase 1 with R_E (gives V_E and η_E). SMODICE trains its value for 1M steps; with
   20000 the paper-scale π_E walked at |vx − 1| 0.15 m/s and 77 % of the data expert's return, with 100000 at 0.11-0.12
   and 87-89 %, with 500000 at 0.10 and 93 % (one H100, 1M rows: a 64 s pre-compute; experiments/results/paper_run_ve20k/). The run
-  with 500000 (experiments/results/paper_run/): π_E at 0.12 and 86 %, every ε = 0 skill at 83-86 %."""
+  with 500000 (experiments/results/paper_run_pi_disc/): π_E at 0.12 and 86 %, every ε = 0 skill at 83-86 %; with the
+  present defaults (experiments/results/paper_run/, an H200) 0.116 and 88.5 %, the ε = 0 skills at 86-89 %."""
   expert_policy_steps: int = 20000
   """Pre-compute: gradient steps of η_E-weighted BC (the SMODICE expert π_E)."""
   skill_policy_init: Literal["expert", "random"] = "expert"
@@ -62,7 +63,8 @@ class DOIConfig:
   return 106 / 104 / 100 / 96 % (106 / 104 / 104 / 87) for ε = 0 / 1 / 2 / 4. At paper scale the ε = 0 skills of a
   run with `random` stayed at 78 % where π_E reached 83 % (experiments/results/paper_run_ve20k/); with `zero` (and
   500000 V_E steps) they reached 83-86 % beside π_E's 86 %, but the ψ distance no longer rose at ε = 4
-  (experiments/results/paper_run/)."""
+  (experiments/results/paper_run_pi_disc/; with the discriminator on the joint angles it rose again:
+  disc_observations)."""
   bc_weight_clip: float = 0.0
   """If > 0: the weighted BC of π_E and of the skills weighs each row by min(η, C) instead of η (η has mean 1 over
   D_O; the ratios themselves, the discriminator's weights and every offline metric keep η). DICE ratios are heavy-
@@ -71,18 +73,33 @@ class DOIConfig:
   against 89 %) it scored 111 / 112 on seeds 1 / 2, and a whole run's skills walked (experiments/results/d4rl_cpu/).
   It biases the BC toward D_O, and where a few heavy rows carry a rare, needed action it costs π_E (HalfCheetah: 14.7
   against 92.0 on one seed; Solo12: |vx − 1| 0.58 against 0.23). 0 = off (SMODICE's); see ENV_TRAIN_ARGS."""
-  bc_sampling: Literal["weighted", "resample"] = "weighted"
+  bc_sampling: Literal["weighted", "resample"] = "resample"
   """How the policies' BC estimates E_{D_O}[w log π]: `weighted` = uniform rows, each weighed by w (SMODICE's);
   `resample` = rows drawn with probability ∝ w, unweighted (π_E's from all of D_O, each skill's from the outer
   step's statistics rows ∝ its own η_z). The objective is the same; where a few rows carry most of w (η_E's
   effective sample size 0.1-0.5 % of the rows on a Walker2d mixture) a uniform batch of 256 holds about one of
   them, and resampling removes that variance. w is η, or min(η, bc_weight_clip) if that is set. There π_E scored
   89 / 51 resampled against 78 / 0.5 weighted (seeds 1 / 2; the cap of 10: 111 / 112), on HalfCheetah 108 against
-  100 (experiments/results/d4rl_cpu/)."""
-  expert_bc_sampling: Literal["weighted", "resample"] | None = None
-  """bc_sampling for π_E's BC alone (None: bc_sampling's). With `--bc-sampling resample --expert-bc-sampling
-  weighted` the skills follow their ratios while π_E is trained as before: on the Solo12 paper data π_E walked at
-  |vx − 1| 0.19 m/s weighted and 0.26 resampled (2 CPU cores, experiments/results/paper_data_cpu_disc/)."""
+  100 (experiments/results/d4rl_cpu/). `paper` resamples the skills' BC (π_E's stays weighted: expert_bc_sampling):
+  at ε ≥ 2 the skills' ratios have effective sample sizes of 0.0002-2.5 % of the rows, and weighted BC on uniform
+  batches left a skill whose ratio mass was all on one data gait walking like π_E (experiments/results/
+  paper_data_cpu_disc/); `default`, `d4rl_cpu` and `d4rl` keep `weighted`, with which they were measured."""
+  expert_bc_sampling: Literal["weighted", "resample"] | None = "weighted"
+  """bc_sampling for π_E's BC alone (None: bc_sampling's). `paper` has `--bc-sampling resample --expert-bc-sampling
+  weighted`: the skills follow their ratios while π_E keeps the BC with which it met its targets at paper scale
+  (|vx − 1| 0.12 m/s, 86 % of the data expert's return); on the Solo12 paper data with the small config π_E walked
+  at |vx − 1| 0.19 m/s weighted and 0.26 resampled (2 CPU cores, experiments/results/paper_data_cpu_disc/)."""
+  disc_observations: tuple[str, ...] = ("joint_pos",)
+  """What the discriminator q(z|·) sees, by observation name: the columns whose name in the dataset's `obs_names`
+  attribute is one of these or starts with one of them followed by `_` (`joint_pos` = Solo12's twelve joint angles,
+  `joint_pos_0` … `joint_pos_11`). Empty: the dataset's `disc_projection` attribute, else Π(s) (the paper's). Data
+  that names no such column keep that choice, with a note; `--disc-projection` overrides both. `paper` sets
+  `joint_pos`: at paper scale on one GPU, with Π(s) = (vx, vy, ωz) every skill weighted the data's five gaits in
+  about η_E's shares (they all track the command), and the skills differed online by ψ ≤ 0.36 and ≤ 0.8 mm of base
+  height at every ε; on the joint angles (with `bc_sampling` resample) by ψ 0.40 / 0.98 / 1.81 / 1.57 and 0.5 / 0.6 /
+  2.3 / 3.1 mm at ε = 0 / 1 / 2 / 4, against the data's own skills' 1.88 and 2.6 mm (experiments/results/paper_run/).
+  On the CPU default's data the same pair gave no cleaner trend (ψ 0.57 / 0.54 / 1.30 / 0.43, every skill walking;
+  experiments/results/cpu_default_joint_resample_report.md), so `default` keeps Π(s)."""
   value_hidden: tuple[int, ...] = (256, 256)
   """Hidden sizes of the value nets V_z and V_E (ReLU)."""
   policy_hidden: tuple[int, ...] = (256, 256)
@@ -195,6 +212,9 @@ class DOIConfig:
         raise UserError(f"--fixed-sigma {s}: with --skill-reward expert-kl (the default) the discriminator term "
                         f"weighs (1 − σ)/σ, {'infinite' if s == 0 else f'{(1 - s) / s:.3g}'} here; give a σ in "
                         f"[{low:.2g}, 1] (σ(−mu_clip)), or pass --skill-reward eq19 for the paper's fixed-σ sweep")
+    for name in self.disc_observations:
+      if not name.strip() or name != name.strip():
+        raise UserError(f"--disc-observations {name!r}: an observation name (e.g. joint_pos), without spaces")
     for name in ("batch_size", "outer_steps", "grad_steps", "checkpoint_every", "disdain_members",
                  "eval_chunk", "ratio_rows", "keep_checkpoints"):
       if getattr(self, name) < 1:
@@ -226,20 +246,24 @@ class DOIConfig:
 PAPER = DOIConfig()
 """The paper's scale: 350 outer × 200 gradient steps per phase, batch 512, 5 skills, 256-256 nets. Departures (measured
 in docs/why_policies_walk.md, docs/IMPLEMENTATION.md): λ_gp 0, V_E trained 500000 steps, skills that start as π_E
-with V_z ≡ 0, the skill reward eq. 19 / σ and its discriminator term × 10; `--gp-weight 10 --skill-policy-init random
---skill-value-init random --skill-reward eq19 --disc-reward-scale 1` is the paper's recipe."""
+with V_z ≡ 0, the skill reward eq. 19 / σ and its discriminator term × 10, the discriminator on the joint angles
+(disc_observations) and the skills' BC on rows drawn ∝ η_z (bc_sampling); `--gp-weight 10 --skill-policy-init random
+--skill-value-init random --skill-reward eq19 --disc-reward-scale 1 --disc-observations --bc-sampling weighted` is
+the paper's recipe."""
 
 DEFAULT = dataclasses.replace(
     PAPER,
     batch_size=256, outer_steps=40, grad_steps=100,
     classifier_steps=1500, expert_value_steps=2000, expert_policy_steps=60000,
     value_hidden=(64, 64), policy_hidden=(64, 64), disc_hidden=(64, 64), classifier_hidden=(64, 64),
-    value_lr=1e-3, disc_lr=1e-3, mu_lr=5e-3, checkpoint_every=10, skill_value_init="random")
+    value_lr=1e-3, disc_lr=1e-3, mu_lr=5e-3, checkpoint_every=10, skill_value_init="random",
+    disc_observations=(), bc_sampling="weighted", expert_bc_sampling=None)
 """Finishes in about 2.5 min on 2 CPU cores on the default collection's 320k rows (small nets, fewer steps; the
 larger value/discriminator learning rates make up for the 9× fewer outer steps × K). π_E gets 60000 BC steps of its
 64-64 net (|vx − 1| 0.40–0.53 over three seeds with 15000, 0.235 with 60000: docs/why_policies_walk.md), and the
 skills start from it. V_z starts random: the README's CPU results were measured so; `--skill-value-init zero`
-(`paper`'s) did as well or better on one seed (see skill_value_init)."""
+(`paper`'s) did as well or better on one seed (see skill_value_init). The discriminator sees Π(s) and the BC is
+weighted (`paper`'s joint angles and resampled skill BC: see disc_observations)."""
 
 D4RL_CPU = dataclasses.replace(DEFAULT, expert_value_steps=50000)
 """`default` for the D4RL envs on 2 CPU cores: V_E trained 25× as long (about 25 s more). Their 1000-step episodes
@@ -248,11 +272,14 @@ steps π_E scored 15-110 (normalised) on a HalfCheetah mixture over three seeds,
 (experiments/results/d4rl_cpu/). On Solo12 the longer V_E changes little (π_E |vx − 1| 0.222-0.233 against
 0.234-0.236), but `default`'s documented results were measured without it."""
 
-D4RL = dataclasses.replace(PAPER, classifier_steps=1500, classifier_hidden=(64, 64))
+D4RL = dataclasses.replace(PAPER, classifier_steps=1500, classifier_hidden=(64, 64), disc_observations=(),
+                           bc_sampling="weighted", expert_bc_sampling=None)
 """`paper` for the D4RL envs (a GPU): the state classifier of `default` (64-64, 1500 steps). The classifier sees the
 whole observation there; `paper`'s 256-256 classifier trained 10000 steps separates the expert's states so sharply
 that η_E collapses onto a handful of rows (effective sample size < 0.05 %) and π_E scored 30 on the CPU
-HalfCheetah mixture, against 93 / 113 / 114 (seeds 0 / 1 / 2) with this one (experiments/results/d4rl_cpu/)."""
+HalfCheetah mixture, against 93 / 113 / 114 (seeds 0 / 1 / 2) with this one (experiments/results/d4rl_cpu/). The
+discriminator sees the datasets' `disc_projection` (x velocity, torso height and pitch) and the BC is weighted, as in
+the CPU measurements."""
 
 NAMED = {"default": DEFAULT, "paper": PAPER, "d4rl": D4RL, "d4rl_cpu": D4RL_CPU}
 
@@ -271,7 +298,7 @@ def env_train_args(env: str | None) -> tuple[str, ...]:
 
 BEFORE_FIELD = {"skill_reward": "eq19", "skill_policy_init": "random", "skill_value_init": "random",
                 "bc_weight_clip": 0.0, "bc_sampling": "weighted",
-                "expert_bc_sampling": None}
+                "expert_bc_sampling": None, "disc_observations": []}
 """Fields added since runs were first recorded, with the value that a record lacking them was trained under."""
 
 
