@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from doi_jax.cli import main as cli_main
-from doi_jax.dataset import load_pair
+from doi_jax.dataset import load_pair, write_dataset
 from doi_jax.doi.config import DEFAULT
 from doi_jax.errors import UserError
 from doi_jax.synthetic import write_synthetic
@@ -418,6 +418,50 @@ def test_disc_observations_pick_the_discriminators_columns_by_name(data_dir, tmp
   assert train.named_disc_columns(solo, NAMED["paper"].disc_observations) == list(range(9, 21))
   assert NAMED["default"].disc_observations == NAMED["d4rl"].disc_observations == ()
   assert (NAMED["paper"].bc_sampling, NAMED["paper"].expert_bc_sampling) == ("resample", "weighted")
+
+
+def _two_gaits(out: Path, seed: int = 0, episodes: int = 40, length: int = 25):
+  """Two behaviours alike in Π(s) (the velocity, same random walk) that differ in an observed `gait_0` column (±1)
+  and in the action that goes with it: which one a row belongs to, by infos/skill."""
+  rng = np.random.default_rng(seed)
+  cols = {k: [] for k in ("observations", "actions", "next_observations", "rewards", "terminals", "timeouts")}
+  for e in range(episodes):
+    g = 1.0 if e % 2 == 0 else -1.0
+    v, gv = rng.normal(0, 0.3, 2), g + 0.05 * rng.normal()
+    for t in range(length):
+      nv, ngv = 0.7 * v + 0.3 * rng.normal(0, 0.3, 2), g + 0.05 * rng.normal()
+      cols["observations"].append(np.r_[v, gv])
+      cols["next_observations"].append(np.r_[nv, ngv])
+      cols["actions"].append([rng.uniform(-1, 1), 0.8 * g])
+      cols["rewards"].append(0.0)
+      cols["terminals"].append(False)
+      cols["timeouts"].append(t == length - 1)
+      v, gv = nv, ngv
+  d = {k: np.asarray(x, bool if k in ("terminals", "timeouts") else np.float32) for k, x in cols.items()}
+  d["infos/skill"] = np.repeat(np.arange(episodes) % 2 == 0, length).astype(np.int32)
+  out.mkdir(parents=True, exist_ok=True)
+  attrs = {"env": "two_gaits", "projection": [0, 1]}
+  write_dataset(out / "offline.hdf5", d, {**attrs, "obs_names": ["vx", "vy", "gait_0"]})
+  write_dataset(out / "expert.hdf5", {"observations": d["observations"][::3]}, attrs)
+  return d["infos/skill"]
+
+
+def test_a_discriminator_on_named_columns_splits_gaits_that_pi_cannot(tmp_path):
+  """The reason `paper` names the joint angles (disc_observations): where the data's behaviours are alike in Π(s),
+  a discriminator on Π(s) leaves every skill's ratios on both of them, and one on the column that tells them apart
+  gives each skill its own (ε = 4, two skills). Fails if disc_observations stops reaching the discriminator."""
+  gait = _two_gaits(tmp_path / "data")
+  small = dict(num_skills=2, batch_size=64, outer_steps=10, grad_steps=20, classifier_steps=50, expert_value_steps=50,
+               expert_policy_steps=10, value_hidden=(16,), policy_hidden=(8,), disc_hidden=(16,),
+               classifier_hidden=(8,), disdain_members=2, checkpoint_every=100, epsilon=(4.0,))
+  shares = {}
+  for names in (("gait",), ()):
+    r = train.fit_dataset(tmp_path / "data", tmp_path / f"run{len(names)}", "default", progress=False,
+                          disc_observations=names, **small)
+    eta = np.exp(np.asarray(r["log_eta"]))[0]               # [Z, N]
+    shares[names] = eta[:, gait == 1].sum(1) / eta.sum(1)  # each skill's ratio mass on the gait +1 rows
+  assert abs(shares[("gait",)][0] - shares[("gait",)][1]) > 0.9, shares
+  assert abs(shares[()][0] - shares[()][1]) < 0.3, shares
 
 
 def test_datasets_disc_projection_attribute_is_the_discriminators_default(data_dir, tmp_path):
