@@ -65,14 +65,14 @@ class TrainCommand:
   expert_share: Annotated[float | None, tyro.conf.arg(metavar="F")] = None
   """D_E = the states of the fraction F of D_O's episodes with the highest return (instead of an expert file)."""
   projection: Annotated[str | None, tyro.conf.arg(metavar="i,j,k")] = None
-  """Observation columns of Π(s), what the state classifier and (unless --disc-projection or the dataset's
-  `disc_projection` attribute) the discriminator see. None: the dataset's `projection` attribute (e.g. 0,1,5 for
+  """Observation columns of Π(s), what the state classifier and (unless --disc-projection, --disc-observations or
+  the dataset's `disc_projection` attribute) the discriminator see. None: the dataset's `projection` attribute (e.g. 0,1,5 for
   Solo12's vx, vy, ωz; the whole observation for the D4RL envs). Recorded in RUN/config.json."""
   disc_projection: Annotated[str | None, tyro.conf.arg(metavar="i,j,k")] = None
   """Observation columns the discriminator sees, for skills that differ in something other than Π(s).
   The classifier (η_E and the KL budget) keeps Π(s). E.g. 9,10,11,12,13,14,15,16,17,18,19,20: Solo12's joint angles.
-  None: the dataset's `disc_projection` attribute (the D4RL envs': x velocity, torso height and pitch), else Π(s)'s
-  columns. Recorded in RUN/config.json."""
+  None: the columns named by --disc-observations (`paper`: joint_pos), else the dataset's `disc_projection`
+  attribute (the D4RL envs': x velocity, torso height and pitch), else Π(s)'s columns. Recorded in RUN/config.json."""
   config: Literal[tuple(NAMED)] = "default"  # type: ignore[valid-type]
   """Named config whose values are the defaults of the fields below (`default`: 2 CPU cores; `paper`: the paper's scale on a GPU;
   `d4rl_cpu` / `d4rl`: the same for the D4RL envs, see doi_jax/doi/config.py)."""
@@ -218,11 +218,22 @@ def with_projection(offline, projection: str | Sequence[int]):
   return dataclasses.replace(offline, projection=np.asarray(proj, np.int32), attrs=attrs)
 
 
-def with_disc_projection(offline, columns: str | Sequence[int]):
+def with_disc_projection(offline, columns: str | Sequence[int], source: str = "option"):
   """`offline` whose discriminator sees these observation columns (attrs["disc_projection_option"]); UserError naming
-  --disc-projection."""
+  --disc-projection. `source`: who chose them, recorded in config.json (`option` = --disc-projection,
+  `disc_observations` = the config's names)."""
   cols = _columns(offline, columns, "--disc-projection")
-  return dataclasses.replace(offline, attrs={**offline.attrs, "disc_projection_option": cols})
+  return dataclasses.replace(offline, attrs={**offline.attrs, "disc_projection_option": cols,
+                                             "disc_projection_source": source})
+
+
+def disc_projection_source(offline) -> str | None:
+  """Who chose the discriminator's columns: `option`, `disc_observations`, `attribute` (the dataset's), or None
+  (Π(s)'s)."""
+  if disc_projection_of(offline) is None:
+    return None
+  return offline.attrs.get("disc_projection_source", "option") if "disc_projection_option" in offline.attrs \
+      else "attribute"
 
 
 def named_disc_columns(offline, names: Sequence[str]) -> list[int] | None:
@@ -245,14 +256,35 @@ def with_config_disc_columns(cfg: DOIConfig, offline, announce=None):
     return offline
   cols = named_disc_columns(offline, cfg.disc_observations)
   wanted = " ".join(cfg.disc_observations)
+  say = announce or (lambda m: print(m, file=sys.stderr))
+  if cols is not None:
+    unmatched = [n for n in cfg.disc_observations if not named_disc_columns(offline, (n,))]
+    if unmatched:
+      say(f"note: {offline.path}: no observation is named {' '.join(unmatched)} (--disc-observations); the "
+          f"discriminator sees the columns of the others")
   if cols is None:
     from doi_jax.dataset import disc_projection_attr
     kept = ("the dataset's disc_projection attribute" if disc_projection_attr(offline) is not None
             else "Π(s)")
-    (announce or (lambda m: print(m, file=sys.stderr)))(f"note: {offline.path}: no observation is named {wanted} (the obs_names attribute), so the "
+    say(f"note: {offline.path}: no observation is named {wanted} (the obs_names attribute), so the "
              f"discriminator sees {kept}; --disc-observations or --disc-projection choose otherwise")
     return offline
-  return with_disc_projection(offline, cols)
+  names = [str(offline.attrs["obs_names"][i]) for i in cols]
+  say(f"discriminator: --disc-observations {wanted} → observation columns {_ranges(cols)} "
+      f"({names[0]} … {names[-1]})" if len(names) > 1 else
+      f"discriminator: --disc-observations {wanted} → observation column {cols[0]} ({names[0]})")
+  return with_disc_projection(offline, cols, source="disc_observations")
+
+
+def _ranges(cols: Sequence[int]) -> str:
+  """[9, 10, 11, 20] -> "9-11, 20"."""
+  out, start = [], None
+  for i, c in enumerate(cols):
+    start = c if start is None else start
+    if i + 1 == len(cols) or cols[i + 1] != c + 1:
+      out.append(f"{start}" if start == c else f"{start}-{c}")
+      start = None
+  return ", ".join(out)
 
 
 def disc_projection_of(offline) -> np.ndarray | None:
@@ -272,6 +304,8 @@ def run_record(cfg: DOIConfig, offline, config_name: str | None, data_dir: str |
          "format_version": 1}
   if "projection_option" in offline.attrs:  # `--projection` (not compared on resume: dataset.projection is)
     rec["projection_option"] = [int(i) for i in offline.attrs["projection_option"]]
+  if (source := disc_projection_source(offline)) is not None:  # not compared on resume (dataset.disc_projection is)
+    rec["disc_projection_source"] = source
   if expert is not None:
     rec["expert"] = _expert_summary(expert, expert_source)
   return rec
@@ -374,7 +408,12 @@ def check_run_dir(run_dir: Path, record: dict) -> bool:
     hint = (f"; it was recorded before {', '.join(o.split()[0] for o in unrecorded)} existed: to resume it, pass "
             + " ".join(unrecorded)) if unrecorded else ""
     disc_before = (before.get("dataset") or {}).get("disc_projection")
-    if disc_before != (now.get("dataset") or {}).get("disc_projection"):
+    names_before = (before.get("config") or {}).get("disc_observations")
+    names_now = (now.get("config") or {}).get("disc_observations")
+    if names_before != names_now and old.get("disc_projection_source") != "option":
+      hint += ("; it ran with --disc-observations " + " ".join(names_before) if names_before
+               else "; it ran with --disc-observations and no names")
+    elif disc_before != (now.get("dataset") or {}).get("disc_projection"):
       hint += ("; it ran with --disc-projection " + ",".join(str(i) for i in disc_before) if disc_before
                else "; it ran without --disc-projection")
     raise UserError(f"--out {str(run_dir)!r} holds another run (config.json differs: "

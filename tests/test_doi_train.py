@@ -398,22 +398,35 @@ def test_disc_observations_pick_the_discriminators_columns_by_name(data_dir, tmp
   such column keep Π(s) with a note. `paper` names Solo12's twelve joint angles; `default` and `d4rl` name none."""
   import types
   from doi_jax.doi.config import NAMED
+  from doi_jax.evaluation.inputs import train_command
   run = tmp_path / "named"
-  assert cli_main(["train", "--data", str(data_dir), "--out", str(run), *TINY, "--disc-observations", "x", "y"]) == 0
+  capsys.readouterr()
+  assert cli_main(["train", "--data", str(data_dir), "--out", str(run), *TINY, "--disc-observations", "x", "y",
+                   "nosuch"]) == 0
+  err = capsys.readouterr().err
+  assert "no observation is named nosuch" in err and "observation columns 0-1 (x … y)" in err
   rec = json.loads((run / "config.json").read_text())
   assert rec["dataset"]["projection"] == [2, 3] and rec["dataset"]["disc_projection"] == [0, 1]
-  assert rec["config"]["disc_observations"] == ["x", "y"]
+  assert rec["config"]["disc_observations"] == ["x", "y", "nosuch"]
+  assert rec["disc_projection_source"] == "disc_observations"
+  cmd = train_command(run, rec)  # the names come back, not the indices they gave on this data
+  assert "--disc-projection" not in cmd and "--disc-observations x y nosuch" in cmd
+  with pytest.raises(UserError, match="another run.*it ran with --disc-observations x y nosuch"):
+    train.main(["--data", str(data_dir), "--out", str(run), *TINY, "--disc-observations", "x"])
   over = tmp_path / "over"
   assert cli_main(["train", "--data", str(data_dir), "--out", str(over), *TINY, "--disc-observations", "x",
                    "--disc-projection", "0,1,3"]) == 0
-  assert json.loads((over / "config.json").read_text())["dataset"]["disc_projection"] == [0, 1, 3]
+  rec = json.loads((over / "config.json").read_text())
+  assert rec["dataset"]["disc_projection"] == [0, 1, 3] and rec["disc_projection_source"] == "option"
+  assert "--disc-projection 0,1,3" in train_command(over, rec)
   capsys.readouterr()
   none = tmp_path / "none"  # "v" names no column ("vx" is not "v_…")
   assert cli_main(["train", "--data", str(data_dir), "--out", str(none), *TINY, "--disc-observations", "v"]) == 0
   assert "no observation is named v" in capsys.readouterr().err
   assert "disc_projection" not in json.loads((none / "config.json").read_text())["dataset"]
-  with pytest.raises(UserError, match="--disc-observations ' x'"):
-    train.main(["--data", str(data_dir), "--out", str(tmp_path / "bad"), *TINY, "--disc-observations", " x"])
+  for bad in (" x", "x,y"):
+    with pytest.raises(UserError, match=f"--disc-observations '{bad}'"):
+      train.main(["--data", str(data_dir), "--out", str(tmp_path / "bad"), *TINY, "--disc-observations", bad])
   solo = types.SimpleNamespace(attrs={"obs_names": envs.observation_names("solo12_locomotion")}, obs_dim=48)
   assert train.named_disc_columns(solo, NAMED["paper"].disc_observations) == list(range(9, 21))
   assert NAMED["default"].disc_observations == NAMED["d4rl"].disc_observations == ()

@@ -126,9 +126,11 @@ def test_eval_walker2d_normalised_score_psi_and_torso_height(walker_run, monkeyp
   on = ev["online"]
   assert ev["env"] == "walker2d" and ev["episode_length"] == STEPS and on["episodes"] == 2
   # the D4RL config and the files' two projections: the classifier on all 17 columns, the discriminator on three
-  assert "--config d4rl_cpu" in ev["train_command"] and "--disc-projection 8,0,1" in ev["train_command"]
+  # (the files give both, so the reproduce command does not repeat them)
+  assert "--config d4rl_cpu" in ev["train_command"] and "--disc-projection" not in ev["train_command"]
   rec = json.loads((run / "config.json").read_text())
   assert rec["dataset"]["projection"] == list(range(17)) and rec["dataset"]["disc_projection"] == [8, 0, 1]
+  assert rec["disc_projection_source"] == "attribute"
   # walker2d takes an episode length, not Solo12's command or domain randomisation
   assert ev["env_settings"] == {"episode_length": 10}
   assert ev["obstacle"] is None and any("no obstacle variant" in n for n in ev["notes"])

@@ -87,18 +87,19 @@ class DOIConfig:
   expert_bc_sampling: Literal["weighted", "resample"] | None = "weighted"
   """bc_sampling for π_E's BC alone (None: bc_sampling's). `paper` has `--bc-sampling resample --expert-bc-sampling
   weighted`: the skills follow their ratios while π_E keeps the BC with which it met its targets at paper scale
-  (|vx − 1| 0.12 m/s, 86 % of the data expert's return); on the Solo12 paper data with the small config π_E walked
+  (|vx − 1| 0.116 m/s, 88.5 % of the data expert's return; experiments/results/paper_run/); on the Solo12 paper data with the small config π_E walked
   at |vx − 1| 0.19 m/s weighted and 0.26 resampled (2 CPU cores, experiments/results/paper_data_cpu_disc/)."""
   disc_observations: tuple[str, ...] = ("joint_pos",)
   """What the discriminator q(z|·) sees, by observation name: the columns whose name in the dataset's `obs_names`
-  attribute is one of these or starts with one of them followed by `_` (`joint_pos` = Solo12's twelve joint angles,
-  `joint_pos_0` … `joint_pos_11`). Empty: the dataset's `disc_projection` attribute, else Π(s) (the paper's). Data
-  that names no such column keep that choice, with a note; `--disc-projection` overrides both. `paper` sets
-  `joint_pos`: at paper scale on one GPU, with Π(s) = (vx, vy, ωz) every skill weighted the data's five gaits in
-  about η_E's shares (they all track the command), and the skills differed online by ψ ≤ 0.36 and ≤ 0.8 mm of base
-  height at every ε; on the joint angles (with `bc_sampling` resample) by ψ 0.40 / 0.98 / 1.81 / 1.57 and 0.5 / 0.6 /
-  2.3 / 3.1 mm at ε = 0 / 1 / 2 / 4, against the data's own skills' 1.88 and 2.6 mm (experiments/results/paper_run/).
-  On the CPU default's data the same pair gave no cleaner trend (ψ 0.57 / 0.54 / 1.30 / 0.43, every skill walking;
+  attribute is one of these, or starts with one of them and `_` (`joint_pos` = Solo12's twelve joint angles
+  `joint_pos_0` … `joint_pos_11`; `joint` would also take `joint_vel_*`). No names (`default`, `d4rl`): the
+  dataset's `disc_projection` attribute, else Π(s), as in the paper. Data that name none of these columns fall back
+  to the same, with a note; `--disc-projection` overrides both. Why `paper` sets `joint_pos`: at paper scale on one
+  GPU, with Π(s) = (vx, vy, ωz) every skill weighted the data's five gaits in about η_E's shares (they all track the
+  command), and the skills differed online by ψ ≤ 0.36 and ≤ 0.8 mm of base height at every ε; on the joint angles
+  (with `bc_sampling` resample) by ψ 0.40 / 0.98 / 1.81 / 1.57 and 0.5 / 0.6 / 2.3 / 3.1 mm at ε = 0 / 1 / 2 / 4,
+  against the data's own skills' 1.88 and 2.6 mm (experiments/results/paper_run/). On the CPU default's data the
+  same pair gave no cleaner trend (ψ 0.57 / 0.54 / 1.30 / 0.43, every skill walking;
   experiments/results/cpu_default_joint_resample_report.md), so `default` keeps Π(s)."""
   value_hidden: tuple[int, ...] = (256, 256)
   """Hidden sizes of the value nets V_z and V_E (ReLU)."""
@@ -213,8 +214,9 @@ class DOIConfig:
                         f"weighs (1 − σ)/σ, {'infinite' if s == 0 else f'{(1 - s) / s:.3g}'} here; give a σ in "
                         f"[{low:.2g}, 1] (σ(−mu_clip)), or pass --skill-reward eq19 for the paper's fixed-σ sweep")
     for name in self.disc_observations:
-      if not name.strip() or name != name.strip():
-        raise UserError(f"--disc-observations {name!r}: an observation name (e.g. joint_pos), without spaces")
+      if not name.strip() or name != name.strip() or "," in name:
+        raise UserError(f"--disc-observations {name!r}: an observation name (e.g. joint_pos), without spaces or "
+                        "commas (several names: --disc-observations joint_pos joint_vel)")
     for name in ("batch_size", "outer_steps", "grad_steps", "checkpoint_every", "disdain_members",
                  "eval_chunk", "ratio_rows", "keep_checkpoints"):
       if getattr(self, name) < 1:

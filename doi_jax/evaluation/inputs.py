@@ -173,7 +173,11 @@ def train_command(run: Path, config: dict) -> str | None:
   if config.get("projection_option"):
     parts.append("--projection " + ",".join(str(i) for i in config["projection_option"]))
   dataset = config.get("dataset") if isinstance(config.get("dataset"), dict) else {}
-  if disc := dataset.get("disc_projection"):
+  # the discriminator's columns: given again only where --disc-projection chose them (a record without the source
+  # predates names: then the option or the data's attribute did; the option also gives the attribute's columns)
+  source = config.get("disc_projection_source", "option")
+  variant = (config.get("config") or {}).get("variant", "doi") if isinstance(config.get("config"), dict) else "doi"
+  if (disc := dataset.get("disc_projection")) and source == "option" and variant == "doi":
     parts.append("--disc-projection " + ",".join(str(i) for i in disc))
   parts += [f"--config {shlex.quote(name)}", f"--out {shlex.quote(str(run))}"]
   base = configs.to_dict(NAMED[name]) if name in NAMED else {}

@@ -270,8 +270,8 @@ def report_sections(s: dict, agg: dict, figs: dict[str, str]) -> list[str]:
       parts.append(f"classifier accuracy {pre['classifier/accuracy']:.1%}")
     L.append("\nPre-compute: " + "; ".join(parts) + ".")
   if "ess_share" in off:
-    L += ["", "Effective sample size (Σw)²/Σw² of each skill's η_z as a share of the rows (what its weighted BC "
-          "trains on):", "", "| entry | " + " | ".join(f"skill {z}" for z in range(z_count)) + " |",
+    L += ["", "Effective sample size (Σw)²/Σw² of each skill's η_z as a share of the rows (what its BC trains "
+          "on):", "", "| entry | " + " | ".join(f"skill {z}" for z in range(z_count)) + " |",
           "|---|" + "---|" * z_count]
     for e, lab in enumerate(labels):
       L.append(f"| {lab} | " + " | ".join(_share(v) for v in off["ess_share"][e]) + " |")
