@@ -267,7 +267,7 @@ def with_config_disc_columns(cfg: DOIConfig, offline, announce=None):
     kept = ("the dataset's disc_projection attribute" if disc_projection_attr(offline) is not None
             else "Π(s)")
     say(f"note: {offline.path}: no observation is named {wanted} (the obs_names attribute), so the "
-             f"discriminator sees {kept}; --disc-observations or --disc-projection choose otherwise")
+        f"discriminator sees {kept}; --disc-observations or --disc-projection choose otherwise")
     return offline
   names = [str(offline.attrs["obs_names"][i]) for i in cols]
   say(f"discriminator: --disc-observations {wanted} → observation columns {_ranges(cols)} "

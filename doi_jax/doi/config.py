@@ -87,8 +87,9 @@ class DOIConfig:
   expert_bc_sampling: Literal["weighted", "resample"] | None = "weighted"
   """bc_sampling for π_E's BC alone (None: bc_sampling's). `paper` has `--bc-sampling resample --expert-bc-sampling
   weighted`: the skills follow their ratios while π_E keeps the BC with which it met its targets at paper scale
-  (|vx − 1| 0.116 m/s, 88.5 % of the data expert's return; experiments/results/paper_run/); on the Solo12 paper data with the small config π_E walked
-  at |vx − 1| 0.19 m/s weighted and 0.26 resampled (2 CPU cores, experiments/results/paper_data_cpu_disc/)."""
+  (|vx − 1| 0.116 m/s, 88.5 % of the data expert's return; experiments/results/paper_run/); on the Solo12 paper
+  data with the small config π_E walked at |vx − 1| 0.19 m/s weighted and 0.26 resampled (2 CPU cores,
+  experiments/results/paper_data_cpu_disc/)."""
   disc_observations: tuple[str, ...] = ("joint_pos",)
   """What the discriminator q(z|·) sees, by observation name: the columns whose name in the dataset's `obs_names`
   attribute is one of these, or starts with one of them and `_` (`joint_pos` = Solo12's twelve joint angles

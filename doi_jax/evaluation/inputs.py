@@ -176,8 +176,8 @@ def train_command(run: Path, config: dict) -> str | None:
   # the discriminator's columns: given again only where --disc-projection chose them (a record without the source
   # predates names: then the option or the data's attribute did; the option also gives the attribute's columns)
   source = config.get("disc_projection_source", "option")
-  variant = (config.get("config") or {}).get("variant", "doi") if isinstance(config.get("config"), dict) else "doi"
-  if (disc := dataset.get("disc_projection")) and source == "option" and variant == "doi":
+  doi_variant = config["config"].get("variant", "doi") == "doi"
+  if (disc := dataset.get("disc_projection")) and source == "option" and doi_variant:
     parts.append("--disc-projection " + ",".join(str(i) for i in disc))
   parts += [f"--config {shlex.quote(name)}", f"--out {shlex.quote(str(run))}"]
   base = configs.to_dict(NAMED[name]) if name in NAMED else {}
