@@ -5,9 +5,9 @@
 # doi_jax/collection/ppo_expert.py) into $D/ENV-mixture/training, in 5 segments, stopping between segments before
 # the call's time is up (exit 3 = run again); then the recipes random, medium and expert are re-collected from that
 # training folder (--ppo-checkpoint, no training). Every step prints its wall time ("TIME ..."). Once an env's data
-# exist and time is left, a benchmark runs bare brax ppo.train on the same env with the same settings and prints
-# "BENCH ...": our PPO env steps/s (steady, end to end, whole collection) against it, and their ratios
-# (doi_jax.collection.d4rl.benchmark) -> $OUT/d4rl_bench_ENV.json.
+# exist and time is left, a benchmark runs our PPO trainer and bare brax ppo.train on the same env with the same
+# settings, one after the other in one process, and prints "BENCH ...": their env steps/s and wall times and the
+# ratios, plus the recorded run's rates against the bare one (doi_jax.collection.d4rl.benchmark) -> $OUT/bench_ENV.json.
 # After every call the small part (each ENV-mixture/training: policies, segments, metrics, evaluation; every
 # collect.json; the bench JSONs) is packed into $OUT/d4rl_small.tgz: carried back as .carry/d4rl_small.tgz, a fresh
 # machine continues from the finished segments (the .hdf5 files are re-collected from the kept policies, same bytes).
@@ -68,20 +68,25 @@ for env in "${envs_list[@]}"; do
     $PY - "$bench" <<'EOF' | tee -a "$log"
 import json, sys
 r = json.load(open(sys.argv[1]))
-print(f"BENCH {r['env']} (earlier call): ours steady {r['ours_steady_sps']:,.0f} env steps/s, training end to end "
+if "ratio_same_run_steady" in r:
+  print(f"BENCH {r['env']} (earlier call, same run): ours steady {r['ours_now_steady_sps']:,.0f} env steps/s, "
+        f"{r['ours_now_wall_s']:.0f} s | bare ppo.train steady {r['bare_steady_sps']:,.0f}, {r['bare_wall_s']:.0f} s | "
+        f"ratio ours/bare: steady {r['ratio_same_run_steady']:.3f}, wall {r['ratio_same_run_wall']:.3f}")
+print(f"BENCH {r['env']} (earlier call, the recorded run): ours steady {r['ours_steady_sps']:,.0f} env steps/s, training end to end "
       f"{r['ours_train_sps']:,.0f}, collection {r['ours_collection_sps']:,.0f} | bare ppo.train steady "
       f"{r['bare_steady_sps']:,.0f} | ratio ours/bare: steady {r['ratio_steady']:.3f}, training "
       f"{r['ratio_train']:.3f}, collection {r['ratio_collection']:.3f}")
 EOF
   elif finished "$D/$env-mixture"; then
-    # bare ppo.train runs 2 of our checkpoint intervals: about 2/4 of one segment, plus its compilation
+    # our trainer, then bare ppo.train, each for 2 of our checkpoint intervals (about 2/4 of one segment) plus
+    # its compilation
     need=$($PY -c "import json; s = json.load(open('$D/$env-mixture/training/done.json'))['segments']
-print(int(max(r['seconds'] for r in s) * 0.6 + 120))")
+print(int(max(r['seconds'] for r in s) * 1.2 + 150))")
     if (( $(left) > need + 30 )); then
       t0=$(date +%s)
-      echo "[bench] $(date +%T) $env: bare brax ppo.train (needs ~${need}s)" | tee -a "$log"
+      echo "[bench] $(date +%T) $env: our PPO trainer and bare brax ppo.train in one run (needs ~${need}s)" | tee -a "$log"
       timeout $(( $(left) - 20 )) $PY -m doi_jax.collection.d4rl --bench "$D/$env-mixture" --json "$bench" 2>&1 \
-        | grep -v warp | grep -v "^W[0-9]" | tail -3 | tee -a "$log"
+        | grep -v warp | grep -v "^W[0-9]" | tail -4 | tee -a "$log"
       echo "TIME $env bench: $(( $(date +%s) - t0 )) s" | tee -a "$log"
       pack
     else

@@ -177,6 +177,42 @@ def test_ppo_segments_resume_under_a_time_limit_and_after_a_kill(tmp_path, monke
   assert "env_settings" not in json.loads((root / "config.json").read_text())  # none: the record as before
 
 
+def test_benchmark_times_our_trainer_and_bare_ppo_train_in_one_run_with_the_same_arguments(collection,
+                                                                                            monkeypatch):
+  # brax's ppo.train replaced by a stand-in that records its arguments and reports an sps per interval: the
+  # benchmark must run our trainer and the bare one now, with the same ppo.train arguments and steps, and
+  # compute the same-run ratios from those two runs (not from the recorded collection).
+  from doi_jax import brax_compat
+  brax_compat.install()
+  from brax.training.agents.ppo import train as brax_ppo
+  calls = []
+
+  def fake_train(environment, num_timesteps, num_evals, seed, progress_fn, policy_params_fn=None,
+                 restore_params=None, **kw):
+    calls.append({"num_timesteps": num_timesteps, "num_evals": num_evals, "seed": seed,
+                  "restored": restore_params is not None, **{k: v for k, v in kw.items() if k != "network_factory"}})
+    t = ppo_expert.params_template(SMOKE.ppo, environment.observation_size, environment.action_size)
+    params = (t["normalizer"], t["policy"], t["value"])
+    rate = 100.0 if policy_params_fn is None else 80.0  # bare passes no policy_params_fn
+    for i in range(num_evals):
+      if i:
+        progress_fn(i * num_timesteps // (num_evals - 1), {"training/sps": rate * i})
+      if policy_params_fn is not None:
+        policy_params_fn(i * num_timesteps // (num_evals - 1), None, params)
+    return None, params, {}
+
+  monkeypatch.setattr(brax_ppo, "train", fake_train)
+  r = d4rl.benchmark(collection[0] / "mixture", epochs=2)
+  assert len(calls) == 2 and calls[0] == calls[1]  # ours, then bare: the same ppo.train arguments
+  assert calls[0]["num_evals"] == 3 and not calls[0]["restored"]
+  assert r["ours_now_steps"] == r["bare_steps"] == calls[0]["num_timesteps"]
+  assert r["ours_now_sps"] == [80.0, 160.0] and r["bare_sps"] == [100.0, 200.0]
+  assert r["ratio_same_run_steady"] == pytest.approx(0.8)
+  assert r["ratio_same_run_wall"] == pytest.approx(r["bare_wall_s"] / r["ours_now_wall_s"])
+  recorded = json.loads((collection[0] / "mixture" / "training" / "done.json").read_text())
+  assert r["ours_steps"] == recorded["total_steps"]  # the recorded run's figures are kept beside them
+
+
 def test_files_validate_with_the_projects_loader(collection):
   root, _ = collection
   for recipe in d4rl.RECIPES:

@@ -566,7 +566,11 @@ def benchmark(folder, epochs: int = 2) -> dict:
   (which includes compilation) left out; ours_train_sps: PPO env steps / PPO wall time (compilation, segment
   restarts, checkpoint files included); ours_collection_sps: PPO env steps / the whole collection's time (plus the
   evaluation and writing the files); bare_steady_sps: bare ppo.train's last interval (`epochs` intervals of our
-  segments' size)."""
+  segments' size). ours_now_*: our trainer run now, in this process on this device, for the same intervals and
+  with the same ppo.train arguments as the bare run (`ppo_expert.our_ppo_rate`, into a temporary folder; it runs
+  first, so the bare run may find its compiled programs in the persistent cache). The same-run ratios
+  (ratio_same_run_steady: the last interval's brax training/sps; ratio_same_run_wall: bare wall time / ours) are
+  the comparison; ours_steady/train/collection_sps come from the recorded run, which may have used another card."""
   import envs
   folder = Path(folder)
   meta = json.loads((folder / "collect.json").read_text())
@@ -581,11 +585,17 @@ def benchmark(folder, epochs: int = 2) -> dict:
   trained = configs.from_dict(PPOConfig, done["ppo"])
   collection_s = done["train_seconds"] + res["seconds"]["total"] - res["seconds"]["train"]
   env = envs.make(cfg.env, **env_overrides(cfg))
+  import tempfile
+  with tempfile.TemporaryDirectory(prefix="doi-bench-") as tmp:
+    ours_now = ppo_expert.our_ppo_rate(env, cfg.env, trained, cfg.episode_length, Path(tmp) / "training",
+                                       epochs=epochs)
   bare = ppo_expert.bare_ppo_rate(env, trained, cfg.episode_length, epochs=epochs)
   out = {"env": cfg.env, "ours_steady_sps": float(np.median(steady)),
          "ours_train_sps": done["total_steps"] / done["train_seconds"],
          "ours_collection_sps": done["total_steps"] / collection_s, "ours_steps": done["total_steps"],
-         "ours_train_s": done["train_seconds"], "ours_collection_s": collection_s, **bare}
+         "ours_train_s": done["train_seconds"], "ours_collection_s": collection_s, **ours_now, **bare}
+  out["ratio_same_run_steady"] = out["ours_now_steady_sps"] / out["bare_steady_sps"]
+  out["ratio_same_run_wall"] = out["bare_wall_s"] / out["ours_now_wall_s"]
   out["ratio_steady"] = out["ours_steady_sps"] / out["bare_steady_sps"]
   out["ratio_train"] = out["ours_train_sps"] / out["bare_steady_sps"]
   out["ratio_collection"] = out["ours_collection_sps"] / out["bare_steady_sps"]
@@ -599,7 +609,11 @@ if __name__ == "__main__":
   _p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
   _a = _p.parse_args()
   _r = benchmark(_a.bench, _a.epochs)
-  print(f"BENCH {_r['env']}: ours (brax ppo.train in segments) steady {_r['ours_steady_sps']:,.0f} env steps/s, "
+  print(f"BENCH {_r['env']} (same run, {_r['ours_now_steps']:,} env steps each): ours steady "
+        f"{_r['ours_now_steady_sps']:,.0f} env steps/s, {_r['ours_now_wall_s']:.1f} s | bare ppo.train steady "
+        f"{_r['bare_steady_sps']:,.0f}, {_r['bare_wall_s']:.1f} s | ratio ours/bare: steady "
+        f"{_r['ratio_same_run_steady']:.3f}, wall {_r['ratio_same_run_wall']:.3f}")
+  print(f"BENCH {_r['env']} (the recorded run): ours (brax ppo.train in segments) steady {_r['ours_steady_sps']:,.0f} env steps/s, "
         f"training end to end {_r['ours_train_sps']:,.0f}, whole collection {_r['ours_collection_sps']:,.0f} | bare "
         f"ppo.train steady {_r['bare_steady_sps']:,.0f} (first interval {_r['bare_sps'][0]:,.0f}) | ratio ours/bare: "
         f"steady {_r['ratio_steady']:.3f}, training {_r['ratio_train']:.3f}, collection {_r['ratio_collection']:.3f}")

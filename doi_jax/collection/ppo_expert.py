@@ -373,3 +373,22 @@ def bare_ppo_rate(env, p: PPOConfig, episode_length: int, epochs: int = 2) -> di
             **_ppo_kwargs(p, episode_length, steps, epochs + 1))
   return {"bare_sps": sps, "bare_steady_sps": sps[-1] if sps else math.nan, "bare_steps": steps,
           "bare_wall_s": time.time() - t}
+
+
+def our_ppo_rate(env, env_name: str, p: PPOConfig, episode_length: int, folder: Path, epochs: int = 2) -> dict:
+  """Our collector's trainer (`train`: checkpoint files, metrics log, segment record) on `env` for the same
+  `epochs` checkpoint intervals as `bare_ppo_rate`, in one segment, into the empty `folder`: the brax ppo.train
+  arguments are those bare_ppo_rate passes, so the two differ only by what the collector adds around them. Returns
+  brax's training/sps of each interval (the first includes compilation) and the wall time."""
+  plan = planned_steps(p)
+  steps = (epochs * plan["epochs_per_checkpoint"] * plan["training_steps_per_epoch"]
+           * plan["env_steps_per_training_step"])
+  q = dataclasses.replace(p, num_timesteps=steps, num_checkpoints=epochs, segments=1)
+  assert planned_steps(q)["total"] == steps, (planned_steps(q), steps)
+  t = time.time()
+  train(env, env_name, q, Path(folder), episode_length)
+  wall = time.time() - t
+  lines = (Path(folder) / "metrics.jsonl").read_text().splitlines()
+  sps = [float(json.loads(line)["training/sps"]) for line in lines]
+  return {"ours_now_sps": sps, "ours_now_steady_sps": sps[-1] if sps else math.nan, "ours_now_steps": steps,
+          "ours_now_wall_s": wall}
