@@ -5,7 +5,8 @@
 # each env: `doi train --config d4rl --epsilon 0 0.5 1 2 4` (one vmapped program; checkpoints every 10 outer steps,
 # so a call cut short loses at most that) into $RUNS/ENV, then `doi eval` (Monte Carlo in MJX, the normalised score
 # per skill, ψ distances, torso-height spread, figures and a strip video). What exists so far is packed into
-# $OUT/d4rl_results.tgz after every call (config.json, metrics, precompute.json, eval.json, report.md, figures).
+# $OUT/d4rl_results.tgz after every call (config.json, metrics, precompute.json, eval.json, report.md, figures);
+# each env's strip video is copied beside it as $OUT/ENV_all_skills.gif (or .mp4) when under 16 MiB.
 # Environment (optional): DATA (data/d4rl, as gpu_d4rl_collect.sh), RUNS (runs/d4rl), CONFIG (d4rl; d4rl_cpu
 # with NO_GPU_SETUP=1 for a CPU run), TRAIN_ARGS and EVAL_ARGS (word-split, added to every doi train / doi eval after
 # the env's own options of doi_jax/doi/config.py ENV_TRAIN_ARGS; a
@@ -59,8 +60,13 @@ for env in "${envs_list[@]}"; do
            "$R/$env/report.md" "$R/$env/figures"; do
     [ -e "$f" ] && files+=("$f")
   done
-  for v in "$R/$env"/videos/*_all_skills.gif; do  # one strip per env, when small enough to come back
-    [ -e "$v" ] && [ "$(stat -c %s "$v")" -lt 12000000 ] && { files+=("$v"); break; }
+  # one strip per env, beside the tar (a GIF does not compress), when it fits what comes back (16 MiB a file)
+  for v in "$R/$env"/videos/*_all_skills.gif "$R/$env"/videos/*_all_skills.mp4; do
+    if [ -e "$v" ] && [ "$(stat -c %s "$v")" -lt 16000000 ]; then
+      cp "$v" "$OUT/${env}_all_skills.${v##*.}"; break
+    elif [ -e "$v" ]; then
+      echo "[$env] $v is $(stat -c %s "$v") bytes, over the 16 MiB that come back: not copied" | tee -a "$log"
+    fi
   done
 done
 if [ ${#files[@]} -gt 0 ]; then
