@@ -177,7 +177,7 @@ def test_ppo_segments_resume_under_a_time_limit_and_after_a_kill(tmp_path, monke
   assert "env_settings" not in json.loads((root / "config.json").read_text())  # none: the record as before
 
 
-def test_benchmark_times_our_trainer_and_bare_ppo_train_in_one_run_with_the_same_arguments(collection,
+def test_benchmark_times_our_trainer_and_bare_ppo_train_in_one_run_with_the_same_arguments(collection, tmp_path,
                                                                                             monkeypatch):
   # brax's ppo.train replaced by a stand-in that records its arguments and reports an sps per interval: the
   # benchmark must run our trainer and the bare one now, with the same ppo.train arguments and steps, and
@@ -211,6 +211,12 @@ def test_benchmark_times_our_trainer_and_bare_ppo_train_in_one_run_with_the_same
   assert r["ratio_same_run_wall"] == pytest.approx(r["bare_wall_s"] / r["ours_now_wall_s"])
   recorded = json.loads((collection[0] / "mixture" / "training" / "done.json").read_text())
   assert r["ours_steps"] == recorded["total_steps"]  # the recorded run's figures are kept beside them
+  (tmp_path / "half").mkdir()  # a collection whose PPO run is not there
+  shutil.copy(collection[0] / "mixture" / "collect.json", tmp_path / "half" / "collect.json")
+  with pytest.raises(UserError, match=r"--bench .*half: no training/done.json there"):
+    d4rl.benchmark(tmp_path / "half")
+  with pytest.raises(UserError, match=r"no collect.json there"):
+    d4rl.benchmark(tmp_path / "missing")
 
 
 def test_files_validate_with_the_projects_loader(collection):

@@ -573,6 +573,10 @@ def benchmark(folder, epochs: int = 2) -> dict:
   the comparison; ours_steady/train/collection_sps come from the recorded run, which may have used another card."""
   import envs
   folder = Path(folder)
+  for need in (folder / "collect.json", folder / "training" / "done.json", folder / "training" / "metrics.jsonl"):
+    if not need.is_file():
+      raise UserError(f"--bench {folder}: no {need.relative_to(folder)} there; give the folder of a finished "
+                      "`doi collect --env NAME --recipe mixture` that trained its PPO expert")
   meta = json.loads((folder / "collect.json").read_text())
   if "results" not in meta:
     raise UserError(f"{folder}: not a finished collection (collect.json has no results)")
@@ -608,7 +612,10 @@ if __name__ == "__main__":
   _p.add_argument("--epochs", type=int, default=2, help="checkpoint intervals of bare ppo.train to time")
   _p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
   _a = _p.parse_args()
-  _r = benchmark(_a.bench, _a.epochs)
+  try:
+    _r = benchmark(_a.bench, _a.epochs)
+  except UserError as _e:
+    raise SystemExit(f"d4rl --bench: error: {_e}") from None
   print(f"BENCH {_r['env']} (same run, {_r['ours_now_steps']:,} env steps each): ours steady "
         f"{_r['ours_now_steady_sps']:,.0f} env steps/s, {_r['ours_now_wall_s']:.1f} s | bare ppo.train steady "
         f"{_r['bare_steady_sps']:,.0f}, {_r['bare_wall_s']:.1f} s | ratio ours/bare: steady "
