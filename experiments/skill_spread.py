@@ -6,13 +6,13 @@ On the D4RL walkers a skill that falls in a share of its episodes ends those epi
 discounted sum of the velocity features) moves far from the others' for that reason alone. The report's mean
 pairwise ψ distance counts it; this prints, per sweep entry, the skills whose fall rate is at most
 --max-fall-rate, the mean pairwise ‖ψ_zi − ψ_zj‖₂ among them, and the spread (max − min) of their mean torso
-height and of their forward-velocity feature ψ_z[0]: diversity among skills that all stay up.
+height and of their first ψ feature (the forward velocity on the D4RL envs, named by eval.json's
+online.psi_features): diversity among skills that all stay up.
 """
 
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
 import sys
 from pathlib import Path
@@ -21,6 +21,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from doi_jax.errors import UserError  # noqa: E402
+from doi_jax.metrics import mean_pairwise_l2  # noqa: E402
 
 
 def spread(eval_json: dict, max_fall_rate: float = 0.05) -> list[dict]:
@@ -35,9 +36,8 @@ def spread(eval_json: dict, max_fall_rate: float = 0.05) -> list[dict]:
     kept = [k for k, s in enumerate(skills) if s["fall_rate"]["mean"] <= max_fall_rate]
     psi = np.array([skills[k]["psi"] for k in kept], dtype=float) if kept else np.zeros((0, 1))
     heights = [skills[k]["base_height"]["mean"] for k in kept]
-    pairs = list(itertools.combinations(range(len(kept)), 2))
     rows.append({"epsilon": e, "kept": kept, "fallen": [k for k in range(len(skills)) if k not in kept],
-                 "psi_distance": float(np.mean([np.linalg.norm(psi[a] - psi[b]) for a, b in pairs])) if pairs else None,
+                 "psi_distance": mean_pairwise_l2(psi) if len(kept) > 1 else None,
                  "height_range_m": float(max(heights) - min(heights)) if kept else None,
                  "psi0_range": float(np.ptp(psi[:, 0])) if kept else None})
   return rows
@@ -70,8 +70,10 @@ def main(argv=None) -> int:
   except UserError as err:
     print(f"skill_spread: error: {err}", file=sys.stderr)
     return 2
+  features = data["online"].get("psi_features")
+  first = ((features.get("names") if isinstance(features, dict) else None) or ["unnamed"])[0]
   print(f"skills with fall rate <= {a.max_fall_rate:g} ({path})")
-  print("| entry | skills kept | left out | mean pairwise ψ distance | torso height range (mm) | ψ[0] range |")
+  print(f"| entry | skills kept | left out | mean pairwise ψ distance | torso height range (mm) | ψ[0] ({first}) range |")
   print("|---|---|---|---|---|---|")
   for i, r in enumerate(rows):
     label = f"ε={r['epsilon']:g}" if r["epsilon"] is not None else f"entry {i}"

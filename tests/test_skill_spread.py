@@ -17,7 +17,8 @@ def _skill(psi, height, fall):
 def _eval():
   return {"epsilon": [0.0, 4.0], "online": {"skills": [
       [_skill([1.0, 0.0], 1.00, 0.0), _skill([1.0, 0.0], 1.00, 0.0), _skill([1.0, 0.0], 1.00, 0.0)],
-      [_skill([3.0, 0.0], 1.02, 0.0), _skill([0.0, 4.0], 1.00, 0.03), _skill([-50.0, 0.0], 1.10, 0.4)]]}}
+      [_skill([3.0, 0.0], 1.02, 0.0), _skill([0.0, 4.0], 1.00, 0.03), _skill([-50.0, 0.0], 1.10, 0.4)]],
+      "psi_features": {"from": "info['phi']", "names": ["rootx_vel", "rootz_vel"]}}}
 
 
 def test_falling_skills_are_left_out_of_the_spread(tmp_path, capsys):
@@ -32,7 +33,8 @@ def test_falling_skills_are_left_out_of_the_spread(tmp_path, capsys):
   path = tmp_path / "eval.json"
   path.write_text(json.dumps(_eval()))
   assert spread_script.main([str(path), "--json", str(tmp_path / "out.json")]) == 0
-  assert "| ε=4 | 0, 1 | 2 | 5.0 | 20.0 | 3.0 |" in capsys.readouterr().out
+  out = capsys.readouterr().out
+  assert "| ε=4 | 0, 1 | 2 | 5.0 | 20.0 | 3.0 |" in out and "ψ[0] (rootx_vel) range" in out
   assert np.isclose(json.loads((tmp_path / "out.json").read_text())["rows"][1]["psi_distance"], 5.0)
 
 

@@ -357,6 +357,13 @@ def train(env, env_name: str, p: PPOConfig, root: Path, episode_length: int, *, 
 
 # --- the benchmark: bare brax ppo.train on the same env -------------------------------------------------------------
 
+def _bench_steps(p: PPOConfig, epochs: int) -> int:
+  """Env steps of `epochs` checkpoint intervals of p's segments (what both benchmark runs train for)."""
+  plan = planned_steps(p)
+  return (epochs * plan["epochs_per_checkpoint"] * plan["training_steps_per_epoch"]
+          * plan["env_steps_per_training_step"])
+
+
 def bare_ppo_rate(env, p: PPOConfig, episode_length: int, epochs: int = 2) -> dict:
   """Runs `brax.training.agents.ppo.train` directly (no checkpoint files, no segments) on `env` with the same
   settings for `epochs` checkpoint intervals of our segments' size; returns brax's own training/sps of each (the
@@ -364,9 +371,7 @@ def bare_ppo_rate(env, p: PPOConfig, episode_length: int, epochs: int = 2) -> di
   from doi_jax import brax_compat
   brax_compat.install()
   from brax.training.agents.ppo import train as ppo
-  plan = planned_steps(p)
-  steps = (epochs * plan["epochs_per_checkpoint"] * plan["training_steps_per_epoch"]
-           * plan["env_steps_per_training_step"])
+  steps = _bench_steps(p, epochs)
   sps: list[float] = []
   t = time.time()
   ppo.train(environment=env, seed=p.seed, progress_fn=lambda s, m: sps.append(float(m["training/sps"])),
@@ -380,9 +385,7 @@ def our_ppo_rate(env, env_name: str, p: PPOConfig, episode_length: int, folder: 
   `epochs` checkpoint intervals as `bare_ppo_rate`, in one segment, into the empty `folder`: the brax ppo.train
   arguments are those bare_ppo_rate passes, so the two differ only by what the collector adds around them. Returns
   brax's training/sps of each interval (the first includes compilation) and the wall time."""
-  plan = planned_steps(p)
-  steps = (epochs * plan["epochs_per_checkpoint"] * plan["training_steps_per_epoch"]
-           * plan["env_steps_per_training_step"])
+  steps = _bench_steps(p, epochs)
   q = dataclasses.replace(p, num_timesteps=steps, num_checkpoints=epochs, segments=1)
   assert planned_steps(q)["total"] == steps, (planned_steps(q), steps)
   t = time.time()
