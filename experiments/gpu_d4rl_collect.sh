@@ -10,7 +10,9 @@
 # ratios, plus the recorded run's rates against the bare one (doi_jax.collection.d4rl.benchmark) -> $OUT/bench_ENV.json.
 # After every call the small part (each ENV-mixture/training: policies, segments, metrics, evaluation; every
 # collect.json; the bench JSONs) is packed into $OUT/d4rl_small.tgz: carried back as .carry/d4rl_small.tgz, a fresh
-# machine continues from the finished segments (the .hdf5 files are re-collected from the kept policies, same bytes).
+# machine continues from the finished segments. A recipe whose collect.json came back counts as done there: its .hdf5
+# files are not made again (same bytes from the kept policies) unless RECOLLECT=1; gpu_d4rl_pipeline.sh makes the
+# mixture again itself when it needs it.
 # CONFIG picks the named config (default d4rl; d4rl_smoke: a CPU check of this script). COLLECT_ARGS (word-split)
 # is added to every `doi collect`, e.g. "--ppo.segments 10" if one segment does not fit a call (the TIME lines and
 # "ppo segment k/5 done: ... s" say how long they take; a changed config needs a fresh $D or --force).
@@ -32,17 +34,31 @@ if [ -e .carry/d4rl_small.tgz ] && [ ! -e "$D/.unpacked" ]; then
   tar xzf .carry/d4rl_small.tgz -C "$D" && touch "$D/.unpacked" && echo "[carry] unpacked into $D" | tee -a "$log"
 fi
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader 2>/dev/null | sed 's/^/[gpu] /' | tee -a "$log"
-pack() {  # the PPO runs (policies, segments, metrics, evaluation) and every collect.json; no .hdf5, no copies
-  (cd "$D" && tar czf "$OUT/d4rl_small.tgz" --exclude='.*.tmp' $(ls -d ./*-mixture/training 2>/dev/null) \
-      $(ls ./*-*/collect.json ./bench_*.json 2>/dev/null)) 2>/dev/null
+pack() {  # the PPO runs (policies, metrics, evaluation; the segment state only where training is unfinished) and
+          # every collect.json and bench JSON; no .hdf5 (re-collected from the kept policies, same bytes)
+  (cd "$D" && {
+    for t in ./*-mixture/training; do
+      [ -d "$t" ] || continue
+      find "$t" -type f ! -name '.*.tmp' ! -path '*/segments/*.msgpack'
+      # resuming needs only the last finished segment's state (optimiser and value net, ~1 MB a segment)
+      [ -e "$t/done.json" ] || ls "$t"/segments/*.msgpack 2>/dev/null | sort -V | tail -1
+    done
+    ls ./*-*/collect.json ./bench_*.json 2>/dev/null
+  } > .pack.list && tar czf "$OUT/.d4rl_small.tgz.tmp" -T .pack.list && mv -f "$OUT/.d4rl_small.tgz.tmp" "$OUT/d4rl_small.tgz")
   cp "$D"/bench_*.json "$OUT"/ 2>/dev/null || true
 }
+# finished: the data are here. kept: the collection finished on an earlier machine and its collect.json came back in
+# the carry, but not its .hdf5 files: nothing to do for this script unless RECOLLECT=1 (gpu_d4rl_pipeline.sh makes
+# the mixture again from the kept policies when it needs it).
 finished() { [ -e "$1/offline.hdf5" ] && [ -e "$1/expert.hdf5" ] && grep -q '"results"' "$1/collect.json" 2>/dev/null; }
+kept() { [ "${RECOLLECT:-0}" != 1 ] && [ ! -e "$1/offline.hdf5" ] && grep -q '"results"' "$1/collect.json" 2>/dev/null \
+         && { [ -e "$1/training/done.json" ] || [ -e "${1%-*}-mixture/training/done.json" ]; }; }
 status=0
 for env in "${envs_list[@]}"; do
   for recipe in mixture random medium expert; do
     dir="$D/$env-$recipe"
     if finished "$dir"; then echo "[done] $dir" | tee -a "$log"; continue; fi
+    if kept "$dir"; then echo "[done] $dir (collected on an earlier machine; RECOLLECT=1 makes its .hdf5 again)" | tee -a "$log"; continue; fi
     t_left=$(left)
     if (( t_left < 90 )); then
       echo "[stop] $(date +%T) time is up; run again to continue" | tee -a "$log"; status=3; break 2
@@ -77,7 +93,7 @@ print(f"BENCH {r['env']} (earlier call, the recorded run): ours steady {r['ours_
       f"{r['bare_steady_sps']:,.0f} | ratio ours/bare: steady {r['ratio_steady']:.3f}, training "
       f"{r['ratio_train']:.3f}, collection {r['ratio_collection']:.3f}")
 EOF
-  elif finished "$D/$env-mixture"; then
+  elif finished "$D/$env-mixture" || kept "$D/$env-mixture"; then
     # our trainer, then bare ppo.train, each for 2 of our checkpoint intervals (about 2/4 of one segment) plus
     # its compilation
     need=$($PY -c "import json; s = json.load(open('$D/$env-mixture/training/done.json'))['segments']

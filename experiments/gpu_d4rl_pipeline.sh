@@ -7,10 +7,13 @@
 # per skill, ψ distances, torso-height spread, figures and a strip video). What exists so far is packed into
 # $OUT/d4rl_results.tgz after every call (config.json, metrics, precompute.json, eval.json, report.md, figures);
 # each env's strip video is copied beside it as $OUT/ENV_all_skills.gif (or .mp4) when under 16 MiB.
+# A mixture collected on an earlier machine (collect.json and training/ came back in the carry, no .hdf5) is collected
+# again first from the kept policies (`doi collect --config COLLECT_CONFIG --recipe mixture`, about a minute).
 # Environment (optional): DATA (data/d4rl, as gpu_d4rl_collect.sh), RUNS (runs/d4rl), CONFIG (d4rl; d4rl_cpu
 # with NO_GPU_SETUP=1 for a CPU run), TRAIN_ARGS and EVAL_ARGS (word-split, added to every doi train / doi eval after
 # the env's own options of doi_jax/doi/config.py ENV_TRAIN_ARGS; a
-# later option wins, e.g. EVAL_ARGS="--episodes 8"), PY (python3).
+# later option wins, e.g. EVAL_ARGS="--episodes 8"), COLLECT_CONFIG and COLLECT_ARGS (d4rl and none: as the
+# collection was made), PY (python3).
 set -uo pipefail
 budget=${1:-540}
 shift || true
@@ -37,6 +40,13 @@ stage() {  # stage NAME DONE-FILE COMMAND...: runs COMMAND for the time left unl
 status=0
 for env in "${envs_list[@]}"; do
   data="$D/$env-mixture" run="$R/$env"
+  if [ ! -e "$data/expert.hdf5" ] && [ -e "$data/training/done.json" ] && grep -q '"results"' "$data/collect.json" 2>/dev/null; then
+    # collected on an earlier machine (its collect.json and PPO policies came back in the carry): the same data
+    # again from the kept policies, no training
+    # shellcheck disable=SC2086
+    stage "$env data" "$data/expert.hdf5" $PY -m doi_jax.cli collect --config "${COLLECT_CONFIG:-d4rl}" --env "$env" \
+        --recipe mixture --out "$data" --no-progress ${COLLECT_ARGS:-} || { status=3; break; }
+  fi
   if [ ! -e "$data/expert.hdf5" ]; then
     echo "[$env] no data at $data: run experiments/gpu_d4rl_collect.sh first" | tee -a "$log"; status=2; continue
   fi

@@ -18,6 +18,7 @@ import shutil
 import subprocess
 import sys
 
+import jax
 import numpy as np
 import pytest
 
@@ -190,7 +191,8 @@ def test_benchmark_times_our_trainer_and_bare_ppo_train_in_one_run_with_the_same
   def fake_train(environment, num_timesteps, num_evals, seed, progress_fn, policy_params_fn=None,
                  restore_params=None, **kw):
     calls.append({"num_timesteps": num_timesteps, "num_evals": num_evals, "seed": seed,
-                  "restored": restore_params is not None, **{k: v for k, v in kw.items() if k != "network_factory"}})
+                  "restored": restore_params is not None, "cache": jax.config.jax_enable_compilation_cache,
+                  **{k: v for k, v in kw.items() if k != "network_factory"}})
     t = ppo_expert.params_template(SMOKE.ppo, environment.observation_size, environment.action_size)
     params = (t["normalizer"], t["policy"], t["value"])
     rate = 100.0 if policy_params_fn is None else 80.0  # bare passes no policy_params_fn
@@ -202,8 +204,12 @@ def test_benchmark_times_our_trainer_and_bare_ppo_train_in_one_run_with_the_same
     return None, params, {}
 
   monkeypatch.setattr(brax_ppo, "train", fake_train)
+  cache_before = jax.config.jax_enable_compilation_cache
   r = d4rl.benchmark(collection[0] / "mixture", epochs=2)
   assert len(calls) == 2 and calls[0] == calls[1]  # ours, then bare: the same ppo.train arguments
+  # both compile for themselves (no persistent cache during the runs), and the setting is given back
+  assert calls[0]["cache"] is False and r["persistent_cache"] is False
+  assert jax.config.jax_enable_compilation_cache == cache_before
   assert calls[0]["num_evals"] == 3 and not calls[0]["restored"]
   assert r["ours_now_steps"] == r["bare_steps"] == calls[0]["num_timesteps"]
   assert r["ours_now_sps"] == [80.0, 160.0] and r["bare_sps"] == [100.0, 200.0]

@@ -567,11 +567,15 @@ def benchmark(folder, epochs: int = 2) -> dict:
   restarts, checkpoint files included); ours_collection_sps: PPO env steps / the whole collection's time (plus the
   evaluation and writing the files); bare_steady_sps: bare ppo.train's last interval (`epochs` intervals of our
   segments' size). ours_now_*: our trainer run now, in this process on this device, for the same intervals and
-  with the same ppo.train arguments as the bare run (`ppo_expert.our_ppo_rate`, into a temporary folder; it runs
-  first, so the bare run may find its compiled programs in the persistent cache). The same-run ratios
-  (ratio_same_run_steady: the last interval's brax training/sps; ratio_same_run_wall: bare wall time / ours) are
-  the comparison; ours_steady/train/collection_sps come from the recorded run, which may have used another card."""
+  with the same ppo.train arguments as the bare run (`ppo_expert.our_ppo_rate`, into a temporary folder). JAX's
+  persistent compilation cache is switched off for both, so that each compiles its programs itself: with it on,
+  the second run would load what the first compiled (on an H200, Walker2d: our run 113 s, then bare 70 s for
+  the same steps at the same steady rate). The same-run ratios (ratio_same_run_steady: the last interval's brax
+  training/sps; ratio_same_run_wall: bare wall time / ours) are the comparison; ours_steady/train/collection_sps
+  come from the recorded run, which may have used another card."""
   import envs
+  import jax
+  from jax.experimental.compilation_cache import compilation_cache
   folder = Path(folder)
   for need in (folder / "collect.json", folder / "training" / "done.json", folder / "training" / "metrics.jsonl"):
     if not need.is_file():
@@ -590,14 +594,22 @@ def benchmark(folder, epochs: int = 2) -> dict:
   collection_s = done["train_seconds"] + res["seconds"]["total"] - res["seconds"]["train"]
   env = envs.make(cfg.env, **env_overrides(cfg))
   import tempfile
-  with tempfile.TemporaryDirectory(prefix="doi-bench-") as tmp:
-    ours_now = ppo_expert.our_ppo_rate(env, cfg.env, trained, cfg.episode_length, Path(tmp) / "training",
-                                       epochs=epochs)
-  bare = ppo_expert.bare_ppo_rate(env, trained, cfg.episode_length, epochs=epochs)
+  cache_was = jax.config.jax_enable_compilation_cache
+  jax.config.update("jax_enable_compilation_cache", False)
+  compilation_cache.reset_cache()  # the cache may have been looked at already in this process
+  try:
+    with tempfile.TemporaryDirectory(prefix="doi-bench-") as tmp:
+      ours_now = ppo_expert.our_ppo_rate(env, cfg.env, trained, cfg.episode_length, Path(tmp) / "training",
+                                         epochs=epochs)
+    bare = ppo_expert.bare_ppo_rate(env, trained, cfg.episode_length, epochs=epochs)
+  finally:
+    jax.config.update("jax_enable_compilation_cache", cache_was)
+    compilation_cache.reset_cache()
   out = {"env": cfg.env, "ours_steady_sps": float(np.median(steady)),
          "ours_train_sps": done["total_steps"] / done["train_seconds"],
          "ours_collection_sps": done["total_steps"] / collection_s, "ours_steps": done["total_steps"],
-         "ours_train_s": done["train_seconds"], "ours_collection_s": collection_s, **ours_now, **bare}
+         "ours_train_s": done["train_seconds"], "ours_collection_s": collection_s, "persistent_cache": False,
+         **ours_now, **bare}
   out["ratio_same_run_steady"] = out["ours_now_steady_sps"] / out["bare_steady_sps"]
   out["ratio_same_run_wall"] = out["bare_wall_s"] / out["ours_now_wall_s"]
   out["ratio_steady"] = out["ours_steady_sps"] / out["bare_steady_sps"]
