@@ -40,10 +40,14 @@ pack() {  # the PPO runs (policies, metrics, evaluation; the segment state only 
     for t in ./*-mixture/training; do
       [ -d "$t" ] || continue
       find "$t" -type f ! -name '.*.tmp' ! -path '*/segments/*.msgpack'
-      # resuming needs only the last finished segment's state (optimiser and value net, ~1 MB a segment)
-      [ -e "$t/done.json" ] || ls "$t"/segments/*.msgpack 2>/dev/null | sort -V | tail -1
+      # resuming needs only the last finished segment's state (policy, value net and normaliser, ~1 MB); a
+      # segment is finished once its K.json is written (after K.msgpack)
+      if [ ! -e "$t/done.json" ]; then
+        last=$(ls "$t"/segments/*.json 2>/dev/null | sort -V | tail -1)
+        [ -n "$last" ] && [ -e "${last%.json}.msgpack" ] && echo "${last%.json}.msgpack"
+      fi
     done
-    ls ./*-*/collect.json ./bench_*.json 2>/dev/null
+    ls ./*-*/collect.json ./bench_*.json 2>/dev/null || true  # either may match nothing yet
   } > .pack.list && tar czf "$OUT/.d4rl_small.tgz.tmp" -T .pack.list && mv -f "$OUT/.d4rl_small.tgz.tmp" "$OUT/d4rl_small.tgz")
   cp "$D"/bench_*.json "$OUT"/ 2>/dev/null || true
 }

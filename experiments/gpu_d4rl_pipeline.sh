@@ -7,8 +7,9 @@
 # per skill, ψ distances, torso-height spread, figures and a strip video). What exists so far is packed into
 # $OUT/d4rl_results.tgz after every call (config.json, metrics, precompute.json, eval.json, report.md, figures);
 # each env's strip video is copied beside it as $OUT/ENV_all_skills.gif (or .mp4) when under 16 MiB.
-# A mixture collected on an earlier machine (collect.json and training/ came back in the carry, no .hdf5) is collected
-# again first from the kept policies (`doi collect --config COLLECT_CONFIG --recipe mixture`, about a minute).
+# On a fresh machine .carry/d4rl_small.tgz (gpu_d4rl_collect.sh's) is unpacked into DATA as there, and a mixture
+# collected on an earlier machine (its collect.json and training/ came back, no .hdf5) is collected again first from
+# the kept policies (`doi collect --config COLLECT_CONFIG --recipe mixture`, about a minute).
 # Environment (optional): DATA (data/d4rl, as gpu_d4rl_collect.sh), RUNS (runs/d4rl), CONFIG (d4rl; d4rl_cpu
 # with NO_GPU_SETUP=1 for a CPU run), TRAIN_ARGS and EVAL_ARGS (word-split, added to every doi train / doi eval after
 # the env's own options of doi_jax/doi/config.py ENV_TRAIN_ARGS; a
@@ -26,6 +27,10 @@ export PYTHONUNBUFFERED=1
 D=${DATA:-data/d4rl}; R=${RUNS:-runs/d4rl}; CONFIG=${CONFIG:-d4rl}; PY=${PY:-python3}
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT" "$R"
 log="$OUT/gpu_d4rl_pipeline.log"
+# a fresh machine: the PPO runs and records carried from earlier calls (as gpu_d4rl_collect.sh unpacks them)
+if [ -e .carry/d4rl_small.tgz ] && [ ! -e "$D/.unpacked" ]; then
+  mkdir -p "$D" && tar xzf .carry/d4rl_small.tgz -C "$D" && touch "$D/.unpacked" && echo "[carry] unpacked into $D" | tee -a "$log"
+fi
 stage() {  # stage NAME DONE-FILE COMMAND...: runs COMMAND for the time left unless DONE-FILE exists
   local name=$1 done_file=$2; shift 2
   [ -e "$done_file" ] && { echo "[$name] already complete" | tee -a "$log"; return 0; }
@@ -34,8 +39,12 @@ stage() {  # stage NAME DONE-FILE COMMAND...: runs COMMAND for the time left unl
   echo "[$name] $(date +%T) running for at most ${t}s: $*" | tee -a "$log"
   local t0; t0=$(date +%s)
   timeout "$t" "$@" 2>&1 | tr '\r' '\n' | grep -v warp | grep -v "^W[0-9]" | tail -40 | tee -a "$log"
-  echo "TIME $name: $(( $(date +%s) - t0 )) s" | tee -a "$log"
-  [ -e "$done_file" ] || return 3
+  local rc=${PIPESTATUS[0]}
+  echo "TIME $name: $(( $(date +%s) - t0 )) s (exit $rc)" | tee -a "$log"
+  [ -e "$done_file" ] && return 0
+  # cut short by the time limit (timeout: 124; doi's --max-seconds: 3): run again; any other failure is reported
+  if [ "$rc" = 0 ] || [ "$rc" = 124 ] || [ "$rc" = 3 ]; then return 3; fi
+  echo "[$name] failed (exit $rc): see the lines above" | tee -a "$log"; return "$rc"
 }
 status=0
 for env in "${envs_list[@]}"; do
@@ -45,7 +54,7 @@ for env in "${envs_list[@]}"; do
     # again from the kept policies, no training
     # shellcheck disable=SC2086
     stage "$env data" "$data/expert.hdf5" $PY -m doi_jax.cli collect --config "${COLLECT_CONFIG:-d4rl}" --env "$env" \
-        --recipe mixture --out "$data" --no-progress ${COLLECT_ARGS:-} || { status=3; break; }
+        --recipe mixture --out "$data" --no-progress ${COLLECT_ARGS:-} || { status=$?; break; }
   fi
   if [ ! -e "$data/expert.hdf5" ]; then
     echo "[$env] no data at $data: run experiments/gpu_d4rl_collect.sh first" | tee -a "$log"; status=2; continue

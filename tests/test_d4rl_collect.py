@@ -190,8 +190,10 @@ def test_benchmark_times_our_trainer_and_bare_ppo_train_in_one_run_with_the_same
 
   def fake_train(environment, num_timesteps, num_evals, seed, progress_fn, policy_params_fn=None,
                  restore_params=None, **kw):
+    # a program new to the cache, compiled during the timed run: it must not be written to the cache
+    jax.jit(lambda x: x * (3.0 + len(calls)))(np.ones(3, np.float32)).block_until_ready()
     calls.append({"num_timesteps": num_timesteps, "num_evals": num_evals, "seed": seed,
-                  "restored": restore_params is not None, "cache": jax.config.jax_enable_compilation_cache,
+                  "restored": restore_params is not None, "cache_files": cache_files(),
                   **{k: v for k, v in kw.items() if k != "network_factory"}})
     t = ppo_expert.params_template(SMOKE.ppo, environment.observation_size, environment.action_size)
     params = (t["normalizer"], t["policy"], t["value"])
@@ -204,12 +206,38 @@ def test_benchmark_times_our_trainer_and_bare_ppo_train_in_one_run_with_the_same
     return None, params, {}
 
   monkeypatch.setattr(brax_ppo, "train", fake_train)
-  cache_before = jax.config.jax_enable_compilation_cache
-  r = d4rl.benchmark(collection[0] / "mixture", epochs=2)
+  # A persistent compilation cache in use before the benchmark (as gpu_d4rl_collect.sh sets one): JAX decides
+  # once per process whether to use it, so switching the option off alone would not stop it.
+  from jax.experimental.compilation_cache import compilation_cache
+  cache_dir = tmp_path / "xla_cache"
+  options = ("jax_compilation_cache_dir", "jax_persistent_cache_min_compile_time_secs",
+             "jax_persistent_cache_min_entry_size_bytes", "jax_enable_compilation_cache")
+  before = {k: getattr(jax.config, k) for k in options}
+
+  def cache_files():
+    return sorted(f.name for f in cache_dir.rglob("*") if f.is_file())
+
+  try:
+    for k, v in zip(options, (str(cache_dir), 0.0, 0, True)):
+      jax.config.update(k, v)
+    compilation_cache.reset_cache()
+    jax.jit(lambda x: x * 2.0)(np.ones(3, np.float32)).block_until_ready()
+    live = cache_files()
+    assert live, "the cache did not take the first program: the test would prove nothing"
+    r = d4rl.benchmark(collection[0] / "mixture", epochs=2)
+    # both runs compile for themselves: nothing was written to the cache while they ran (what it holds is
+    # the first program and what the benchmark compiled before the runs) ...
+    seen = [c.pop("cache_files") for c in calls]
+    assert seen[0] == seen[1] and r["persistent_cache"] is False
+    assert [f for f in seen[1] if f.startswith("jit__lambda")] == [f for f in live if f.startswith("jit__lambda")]
+    # ... and afterwards the cache is back in use
+    jax.jit(lambda x: x * 9.0)(np.ones(3, np.float32)).block_until_ready()
+    assert len(cache_files()) > len(live) and jax.config.jax_enable_compilation_cache
+  finally:
+    for k, v in before.items():
+      jax.config.update(k, v)
+    compilation_cache.reset_cache()
   assert len(calls) == 2 and calls[0] == calls[1]  # ours, then bare: the same ppo.train arguments
-  # both compile for themselves (no persistent cache during the runs), and the setting is given back
-  assert calls[0]["cache"] is False and r["persistent_cache"] is False
-  assert jax.config.jax_enable_compilation_cache == cache_before
   assert calls[0]["num_evals"] == 3 and not calls[0]["restored"]
   assert r["ours_now_steps"] == r["bare_steps"] == calls[0]["num_timesteps"]
   assert r["ours_now_sps"] == [80.0, 160.0] and r["bare_sps"] == [100.0, 200.0]
