@@ -4,9 +4,11 @@
 # Needs the data of experiments/gpu_d4rl_collect.sh ($DATA/ENV-mixture: offline.hdf5, expert.hdf5, collect.json). For
 # each env: `doi train --config d4rl --epsilon 0 0.5 1 2 4` (one vmapped program; checkpoints every 10 outer steps,
 # so a call cut short loses at most that) into $RUNS/ENV, then `doi eval` (Monte Carlo in MJX, the normalised score
-# per skill, ψ distances, torso-height spread, figures and a strip video). What exists so far is packed into
+# per skill, ψ distances, torso-height spread, figures and a strip video), then `doi export`. What exists so far is packed into
 # $OUT/d4rl_results.tgz after every call (config.json, metrics, precompute.json, eval.json, report.md, figures);
-# each env's strip video is copied beside it as $OUT/ENV_all_skills.gif (or .mp4) when under 16 MiB.
+# each env's strip video is copied beside it as $OUT/ENV_all_skills.gif (or .mp4) when under 16 MiB (GIF tiles of
+# 240 x 180 px: a Walker2d strip of 6 tiles x 150 frames is 7.8 MB, 12.3 MB at doi eval's 320 x 240), and its
+# policies, exported by `doi export` (NumPy, for MuJoCo or a robot), as $OUT/ENV_policies.npz.
 # On a fresh machine .carry/d4rl_small.tgz (gpu_d4rl_collect.sh's) is unpacked into DATA as there, and a mixture
 # collected on an earlier machine (its collect.json and training/ came back, no .hdf5) is collected again first from
 # the kept policies (`doi collect --config COLLECT_CONFIG --recipe mixture`, about a minute).
@@ -65,7 +67,8 @@ for env in "${envs_list[@]}"; do
   stage "$env train" "$run/ratios.npz" $PY -m doi_jax.cli train --data "$data" --config "$CONFIG" --out "$run" \
       --epsilon 0 0.5 1 2 4 --no-progress $env_args ${TRAIN_ARGS:-} \
     && stage "$env eval" "$run/report.md" $PY -m doi_jax.cli eval --run "$run" --data "$data" --episodes 32 \
-      --video-format gif ${EVAL_ARGS:-}
+      --video-format gif --render-width 240 --render-height 180 ${EVAL_ARGS:-} \
+    && stage "$env export" "$run/export/policies.npz" $PY -m doi_jax.cli export --run "$run" --data "$data"
   rc=$?
   if [ "$rc" != 0 ]; then status=$rc; [ "$rc" = 3 ] && break; fi
   if [ -e "$run/report.md" ]; then  # the headline of the report: π_E and the normalised score per ε
@@ -79,6 +82,8 @@ for env in "${envs_list[@]}"; do
            "$R/$env/report.md" "$R/$env/figures"; do
     [ -e "$f" ] && files+=("$f")
   done
+  # every policy of the run as NumPy (`doi export`, under 1 MB): replayed or rendered later without the GPU
+  if [ -e "$R/$env/export/policies.npz" ]; then cp "$R/$env/export/policies.npz" "$OUT/${env}_policies.npz"; fi
   # one strip per env, beside the tar (a GIF does not compress), when it fits what comes back (16 MiB a file)
   for v in "$R/$env"/videos/*_all_skills.gif "$R/$env"/videos/*_all_skills.mp4; do
     if [ -e "$v" ] && [ "$(stat -c %s "$v")" -lt 16000000 ]; then
