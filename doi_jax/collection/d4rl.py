@@ -571,9 +571,9 @@ def benchmark(folder, epochs: int = 2) -> dict:
   persistent compilation cache is switched off for both, so that each compiles its programs itself: with it on,
   the second run would load what the first compiled (on an H200, Walker2d: our run 113 s, then bare 70 s for
   the same steps at the same steady rate). What stays in the process (XLA's in-memory autotuning results, JAX's
-  own caches) may still favour the second run, ours, slightly: ours runs first. The same-run ratios (ratio_same_run_steady: the last interval's brax
-  training/sps; ratio_same_run_wall: bare wall time / ours) are the comparison; ours_steady/train/collection_sps
-  come from the recorded run, which may have used another card."""
+  own caches) may still favour the second run, bare ppo.train, slightly. The same-run ratios
+  (ratio_same_run_steady: the last interval's brax training/sps; ratio_same_run_wall: bare wall time / ours) are
+  the comparison; ours_steady/train/collection_sps come from the recorded run, which may have used another card."""
   import envs
   import jax
   from jax.experimental.compilation_cache import compilation_cache
