@@ -13,6 +13,8 @@
 # machine continues from the finished segments. A recipe whose collect.json came back counts as done there: its .hdf5
 # files are not made again (same bytes from the kept policies) unless RECOLLECT=1; gpu_d4rl_pipeline.sh makes the
 # mixture again itself when it needs it.
+# RECIPES (word-split, default "mixture random medium expert") picks which recipes this call collects, e.g.
+# RECIPES=mixture when the call should leave time for gpu_d4rl_pipeline.sh (the others need the finished expert only).
 # CONFIG picks the named config (default d4rl; d4rl_smoke: a CPU check of this script). COLLECT_ARGS (word-split)
 # is added to every `doi collect`, e.g. "--ppo.segments 10" if one segment does not fit a call (the TIME lines and
 # "ppo segment k/5 done: ... s" say how long they take; a changed config needs a fresh $D or --force).
@@ -59,7 +61,7 @@ kept() { [ "${RECOLLECT:-0}" != 1 ] && [ ! -e "$1/offline.hdf5" ] && grep -q '"r
          && { [ -e "$1/training/done.json" ] || [ -e "${1%-*}-mixture/training/done.json" ]; }; }
 status=0
 for env in "${envs_list[@]}"; do
-  for recipe in mixture random medium expert; do
+  for recipe in ${RECIPES:-mixture random medium expert}; do
     dir="$D/$env-$recipe"
     if finished "$dir"; then echo "[done] $dir" | tee -a "$log"; continue; fi
     if kept "$dir"; then echo "[done] $dir (collected on an earlier machine; RECOLLECT=1 makes its .hdf5 again)" | tee -a "$log"; continue; fi
