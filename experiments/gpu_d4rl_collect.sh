@@ -14,7 +14,8 @@
 # files are not made again (same bytes from the kept policies) unless RECOLLECT=1; gpu_d4rl_pipeline.sh makes the
 # mixture again itself when it needs it.
 # RECIPES (word-split, default "mixture random medium expert") picks which recipes this call collects, e.g.
-# RECIPES=mixture when the call should leave time for gpu_d4rl_pipeline.sh (the others need the finished expert only).
+# RECIPES=mixture when the call should leave time for gpu_d4rl_pipeline.sh (the others need the finished expert only);
+# BENCH=0 leaves the benchmark out.
 # CONFIG picks the named config (default d4rl; d4rl_smoke: a CPU check of this script). COLLECT_ARGS (word-split)
 # is added to every `doi collect`, e.g. "--ppo.segments 10" if one segment does not fit a call (the TIME lines and
 # "ppo segment k/5 done: ... s" say how long they take; a changed config needs a fresh $D or --force).
@@ -86,7 +87,9 @@ for env in "${envs_list[@]}"; do
     fi
   done
   bench="$D/bench_$env.json"
-  if [ -e "$bench" ]; then
+  if [ "${BENCH:-1}" = 0 ]; then
+    :  # BENCH=0: no benchmark in this call (gpu_d4rl_run.sh runs it after the DOI pipeline)
+  elif [ -e "$bench" ]; then
     $PY - "$bench" <<'EOF' | tee -a "$log"
 import json, sys
 r = json.load(open(sys.argv[1]))

@@ -77,7 +77,10 @@ for env in "${envs_list[@]}"; do
   fi
 done
 files=()
-for env in "${envs_list[@]}"; do
+# every env run on this machine so far, not only this call's: the tar is rewritten by each call
+# (gpu_d4rl_run.sh calls this script once per env)
+for dir in "$R"/*/; do
+  env=$(basename "$dir")
   for f in "$R/$env/config.json" "$R/$env/metrics.jsonl" "$R/$env/precompute.json" "$R/$env/eval.json" \
            "$R/$env/report.md" "$R/$env/figures"; do
     [ -e "$f" ] && files+=("$f")
