@@ -19,15 +19,7 @@
 # CONFIG picks the named config (default d4rl; d4rl_smoke: a CPU check of this script). COLLECT_ARGS (word-split)
 # is added to every `doi collect`, e.g. "--ppo.segments 10" if one segment does not fit a call (the TIME lines and
 # "ppo segment k/5 done: ... s" say how long they take; a changed config needs a fresh $D or --force).
-set -uo pipefail
-budget=${1:-480}
-shift || true
-envs_list=("$@")
-[ ${#envs_list[@]} -gt 0 ] || envs_list=(walker2d halfcheetah ant)
-start=$(date +%s)
-left() { echo $(( budget - ($(date +%s) - start) )); }
-[ "${NO_GPU_SETUP:-0}" = 1 ] || { source experiments/gpu_setup.sh || exit 1; }
-export PYTHONUNBUFFERED=1
+source experiments/gpu_d4rl_common.sh 480 "$@"
 D=${DATA:-data/d4rl}; PY=${PY:-python3}; OUT=${OUT:-/tmp/out}; mkdir -p "$OUT" "$D"
 # One persistent XLA cache for every call and process: a resumed segment, the second ppo.train of a run and the
 # re-collections reuse the compiled programs instead of compiling them again.

@@ -17,15 +17,7 @@
 # the env's own options of doi_jax/doi/config.py ENV_TRAIN_ARGS; a
 # later option wins, e.g. EVAL_ARGS="--episodes 8"), COLLECT_CONFIG and COLLECT_ARGS (d4rl and none: as the
 # collection was made), PY (python3).
-set -uo pipefail
-budget=${1:-540}
-shift || true
-envs_list=("$@")
-[ ${#envs_list[@]} -gt 0 ] || envs_list=(walker2d halfcheetah ant)
-start=$(date +%s)
-left() { echo $(( budget - ($(date +%s) - start) )); }
-[ "${NO_GPU_SETUP:-0}" = 1 ] || { source experiments/gpu_setup.sh || exit 1; }
-export PYTHONUNBUFFERED=1
+source experiments/gpu_d4rl_common.sh 540 "$@"
 D=${DATA:-data/d4rl}; R=${RUNS:-runs/d4rl}; CONFIG=${CONFIG:-d4rl}; PY=${PY:-python3}
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT" "$R"
 log="$OUT/gpu_d4rl_pipeline.log"

@@ -13,14 +13,7 @@
 # two scripts leave in $OUT (d4rl_small.tgz, d4rl_results.tgz, ENV_all_skills.gif, ENV_policies.npz, bench and logs).
 # Environment: as the two scripts (DATA, RUNS, OUT, PY, COLLECT_ARGS, TRAIN_ARGS, EVAL_ARGS), with
 # COLLECT_CONFIG (d4rl; d4rl_smoke for a CPU check) for the collection and TRAIN_CONFIG (d4rl; d4rl_cpu) for doi train.
-set -uo pipefail
-budget=${1:-580}
-shift || true
-envs_list=("$@")
-[ ${#envs_list[@]} -gt 0 ] || envs_list=(walker2d halfcheetah ant)
-start=$(date +%s)
-left() { echo $(( budget - ($(date +%s) - start) )); }
-[ "${NO_GPU_SETUP:-0}" = 1 ] || { source experiments/gpu_setup.sh || exit 1; }
+source experiments/gpu_d4rl_common.sh 580 "$@"
 export NO_GPU_SETUP=1
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"; export OUT
 log="$OUT/gpu_d4rl_run.log"
