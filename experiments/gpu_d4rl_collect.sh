@@ -25,9 +25,7 @@ D=${DATA:-data/d4rl}; PY=${PY:-python3}; OUT=${OUT:-/tmp/out}; mkdir -p "$OUT" "
 # re-collections reuse the compiled programs instead of compiling them again.
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$D/.jax_cache}
 log="$OUT/gpu_d4rl_collect.log"
-if [ -e .carry/d4rl_small.tgz ] && [ ! -e "$D/.unpacked" ]; then
-  tar xzf .carry/d4rl_small.tgz -C "$D" && touch "$D/.unpacked" && echo "[carry] unpacked into $D" | tee -a "$log"
-fi
+unpack_carry "$D" "$log"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader 2>/dev/null | sed 's/^/[gpu] /' | tee -a "$log"
 pack() {  # the PPO runs (policies, metrics, evaluation; the segment state only where training is unfinished) and
           # every collect.json and bench JSON; no .hdf5 (re-collected from the kept policies, same bytes)
@@ -50,8 +48,7 @@ pack() {  # the PPO runs (policies, metrics, evaluation; the segment state only 
 # the carry, but not its .hdf5 files: nothing to do for this script unless RECOLLECT=1 (gpu_d4rl_pipeline.sh makes
 # the mixture again from the kept policies when it needs it).
 finished() { [ -e "$1/offline.hdf5" ] && [ -e "$1/expert.hdf5" ] && grep -q '"results"' "$1/collect.json" 2>/dev/null; }
-kept() { [ "${RECOLLECT:-0}" != 1 ] && [ ! -e "$1/offline.hdf5" ] && grep -q '"results"' "$1/collect.json" 2>/dev/null \
-         && { [ -e "$1/training/done.json" ] || [ -e "${1%-*}-mixture/training/done.json" ]; }; }
+kept() { [ "${RECOLLECT:-0}" != 1 ] && carried "$1"; }
 status=0
 for env in "${envs_list[@]}"; do
   for recipe in ${RECIPES:-mixture random medium expert}; do

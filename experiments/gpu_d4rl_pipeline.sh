@@ -21,10 +21,7 @@ source experiments/gpu_d4rl_common.sh 540 "$@"
 D=${DATA:-data/d4rl}; R=${RUNS:-runs/d4rl}; CONFIG=${CONFIG:-d4rl}; PY=${PY:-python3}
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT" "$R"
 log="$OUT/gpu_d4rl_pipeline.log"
-# a fresh machine: the PPO runs and records carried from earlier calls (as gpu_d4rl_collect.sh unpacks them)
-if [ -e .carry/d4rl_small.tgz ] && [ ! -e "$D/.unpacked" ]; then
-  mkdir -p "$D" && tar xzf .carry/d4rl_small.tgz -C "$D" && touch "$D/.unpacked" && echo "[carry] unpacked into $D" | tee -a "$log"
-fi
+unpack_carry "$D" "$log"
 stage() {  # stage NAME DONE-FILE COMMAND...: runs COMMAND for the time left unless DONE-FILE exists
   local name=$1 done_file=$2; shift 2
   [ -e "$done_file" ] && { echo "[$name] already complete" | tee -a "$log"; return 0; }
@@ -43,7 +40,7 @@ stage() {  # stage NAME DONE-FILE COMMAND...: runs COMMAND for the time left unl
 status=0
 for env in "${envs_list[@]}"; do
   data="$D/$env-mixture" run="$R/$env"
-  if [ ! -e "$data/expert.hdf5" ] && [ -e "$data/training/done.json" ] && grep -q '"results"' "$data/collect.json" 2>/dev/null; then
+  if carried "$data"; then
     # collected on an earlier machine (its collect.json and PPO policies came back in the carry): the same data
     # again from the kept policies, no training
     # shellcheck disable=SC2086

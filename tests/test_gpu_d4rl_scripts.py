@@ -51,7 +51,7 @@ exec "$REAL_PY" "$@"
 """
 
 
-def _setup(tmp_path, done_envs=()):
+def _setup(tmp_path, done_envs=(), carry=False):
   work = tmp_path / "work"
   (work / "experiments").mkdir(parents=True)
   for s in SCRIPTS:
@@ -64,7 +64,16 @@ def _setup(tmp_path, done_envs=()):
   fake.write_text(FAKE_PY)
   fake.chmod(0o755)
   (tmp_path / "data").mkdir()
-  (tmp_path / "data" / ".unpacked").touch()  # no carry to unpack
+  if carry:  # what an earlier machine brought back: halfcheetah's finished PPO run and collect.json, no .hdf5
+    packed = tmp_path / "packed" / "halfcheetah-mixture"
+    (packed / "training").mkdir(parents=True)
+    (packed / "training" / "done.json").write_text('{"segments": [{"seconds": 1.0}]}')
+    (packed / "collect.json").write_text('{"results": {}}')
+    (work / ".carry").mkdir()
+    subprocess.run(["tar", "czf", str(work / ".carry" / "d4rl_small.tgz"), "-C", str(tmp_path / "packed"), "."],
+                   check=True)
+  else:
+    (tmp_path / "data" / ".unpacked").touch()  # no carry to unpack
   env = {**os.environ, "NO_GPU_SETUP": "1", "PY": str(fake), "REAL_PY": sys.executable,
          "FAKE_LOG": str(tmp_path / "calls.log"), "DATA": str(tmp_path / "data"),
          "RUNS": str(tmp_path / "runs"), "OUT": str(tmp_path / "out")}
@@ -119,3 +128,25 @@ def test_a_failure_stops_the_call_with_its_exit_code(tmp_path, failing):
   assert r.returncode == 7, r.stdout + r.stderr
   assert "collect random" not in calls and not any(c.startswith("collect") for c in calls[1:])
   assert json.dumps(calls).count("mixture") == 1  # the second env never started
+
+
+def test_a_fresh_machine_unpacks_the_carry_and_makes_the_kept_mixture_again_for_the_pipeline(tmp_path):
+  work, env = _setup(tmp_path, carry=True)
+  r, calls = _run(work, env, "500", "halfcheetah")
+  assert r.returncode == 0, r.stdout + r.stderr
+  assert "[carry] unpacked into" in r.stdout
+  assert "collected on an earlier machine" in r.stdout  # the collection step does not collect it again ...
+  # ... the pipeline does, from the kept policies (no training), before it trains on it
+  assert calls[:4] == ["collect mixture", "train", "eval", "export"]
+  assert "--ppo-checkpoint" not in Path(env["FAKE_LOG"]).read_text().splitlines()[0]
+
+
+@pytest.mark.parametrize("budget", ["ten", "5m", "-1"])
+def test_a_bad_budget_is_refused_by_name_before_anything_runs(tmp_path, budget):
+  work, env = _setup(tmp_path)
+  for script in ("gpu_d4rl_run.sh", "gpu_d4rl_collect.sh", "gpu_d4rl_pipeline.sh"):
+    r = subprocess.run(["bash", f"experiments/{script}", budget, "ant"], cwd=work, env=env, capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 2, (script, r.stdout, r.stderr)
+    assert f"{script}: SECONDS (the first argument) must be a whole number of seconds, got '{budget}'" in r.stderr
+  assert not Path(env["FAKE_LOG"]).exists() and not (tmp_path / "out").exists()
