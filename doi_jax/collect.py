@@ -343,7 +343,8 @@ def prepare_out(out: Path, cfg, force: bool, ignore: tuple[str, ...] = runs.IGNO
       raise UserError(f"{meta} is not a JSON object: a foreign previous run; pass --force to start over")
     # A field added to the config after that collection was made counts as its default there.
     defaults = {k: v for k, v in configs.to_dict(type(cfg)()).items() if k not in previous}
-    diff = runs.config_diff(resolved, runs.comparable({**defaults, **previous}, ignore), where="DIR")
+    diff = runs.config_diff(runs.comparable(resolved, ignore), runs.comparable({**defaults, **previous}, ignore),
+                            where="DIR")
     if diff:
       raise UserError(f"{str(out)!r} holds a collection made with a different config (fields differ: "
                       f"{'; '.join(diff[:8])}); pass --force to overwrite it, or choose another --out")

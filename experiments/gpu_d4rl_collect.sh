@@ -11,8 +11,9 @@
 # After every call the small part (each ENV-mixture/training: policies, segments, metrics, evaluation; every
 # collect.json; the bench JSONs) is packed into $OUT/d4rl_small.tgz: carried back as .carry/d4rl_small.tgz, a fresh
 # machine continues from the finished segments. A recipe whose collect.json came back counts as done there: its .hdf5
-# files are not made again (same bytes from the kept policies) unless RECOLLECT=1; gpu_d4rl_pipeline.sh makes the
-# mixture again itself when it needs it.
+# files are not made again unless RECOLLECT=1 (the same bytes from the kept policies for the same expert checkpoint:
+# a collection made before --expert-checkpoint existed used the last one, COLLECT_ARGS="--expert-checkpoint last");
+# gpu_d4rl_pipeline.sh makes the mixture again itself when it needs it.
 # RECIPES (word-split, default "mixture random medium expert") picks which recipes this call collects, e.g.
 # RECIPES=mixture when the call should leave time for gpu_d4rl_pipeline.sh (the others need the finished expert only);
 # BENCH=0 leaves the benchmark out.

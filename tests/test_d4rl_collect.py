@@ -64,12 +64,21 @@ for recipe in ("random", "medium", "expert"):
   seen["rc_" + recipe] = collect.main(common + ["--recipe", recipe, "--out", str(root / recipe),
                                                 "--ppo-checkpoint", src])
 # 4. A mixture with an extra expert (a copy of this run stands for another one: any finished run on the env
-#    serves), acting by the mean; given by a relative path.
+#    serves), acting by the mean; given by a relative path. Its collection recorded the middle checkpoint as its
+#    expert, which the extra windows must then act by.
 import os, shutil
 shutil.copytree(src, root / "other" / "training")
+steps = json.loads((mix / "training" / "done.json").read_text())["checkpoints"]
+other = json.loads((mix / "collect.json").read_text())
+other["results"]["expert"]["checkpoint"] = steps[1]
+(root / "other" / "collect.json").write_text(json.dumps(other))
 os.chdir(root)
 seen["rc_extra"] = collect.main(common + ["--recipe", "mixture", "--out", str(root / "extra"), "--ppo-checkpoint",
                                           src, "--extra-experts", "other/training", "--deterministic"])
+# 5. The expert by --expert-checkpoint: the final checkpoint, and the untrained one named by its steps (0).
+for rule in ("last", "0"):
+  seen["rc_expert_" + rule] = collect.main(common + ["--recipe", "expert", "--out", str(root / ("expert_" + rule)),
+                                                     "--ppo-checkpoint", src, "--expert-checkpoint", rule])
 print("SEEN " + json.dumps(seen))
 """
 
@@ -96,7 +105,7 @@ def test_next_command_names_the_envs_measured_train_options(collection):
   (doi_jax/doi/config.py ENV_TRAIN_ARGS); an env without any gets none."""
   from doi_jax.doi.config import env_train_args
   _, seen = collection
-  assert len(seen["next_commands"]) == 6  # one per collection of the module
+  assert len(seen["next_commands"]) == 8  # one per collection of the module
   assert env_train_args("walker2d") == ("--bc-weight-clip", "10") and env_train_args("halfcheetah") == ()
   for line in seen["next_commands"]:
     assert "--config d4rl --bc-weight-clip 10 --out RUN" in line
@@ -282,7 +291,12 @@ def test_recipes_rows_expert_shares_and_attributes(collection):
   root, _ = collection
   res = _results(root / "mixture")
   steps = [int(s) for s in sorted(res["checkpoint_returns"], key=int)]
-  last = steps[-1]
+  returns = [res["checkpoint_returns"][str(s)] for s in steps]
+  # --expert-checkpoint best (the default): the checkpoint of highest return, the later of equal ones.
+  best = max(range(len(steps)), key=lambda i: (returns[i], i))
+  last = steps[best]
+  assert res["expert"]["checkpoint"] == last and res["expert"]["rule"] == "best"
+  assert res["expert"]["eval_return"] == max(returns)
   n_exp = round(SMOKE.offline_episodes * SMOKE.expert_share)
   for recipe in d4rl.RECIPES:
     offline, expert = load_pair(root / recipe)
@@ -302,28 +316,39 @@ def test_recipes_rows_expert_shares_and_attributes(collection):
     assert offline.attrs["expert_checkpoint"] == last and offline.attrs["ppo_checkpoints"] == steps
     assert r["rows"] == {"offline": offline.num_rows, "offline_expert": int(is_exp.sum()),
                          "expert": expert.observations.shape[0]}
-  # medium: the checkpoint (not the last) whose return is nearest 1/3 of the expert's.
-  returns = [res["checkpoint_returns"][str(s)] for s in steps]
+  # medium: the checkpoint (not the expert's) whose return is nearest 1/3 of the expert's.
   target = res["reference_returns"]["expert"] / 3
-  want = steps[int(np.argmin([abs(x - target) for x in returns[:-1]]))]
+  others = [i for i in range(len(steps)) if i != best]
+  want = steps[min(others, key=lambda i: (abs(returns[i] - target), i))]
   assert res["medium"]["checkpoint"] == want == load_pair(root / "medium")[0].attrs["medium_checkpoint"]
 
 
 def test_extra_experts_fill_their_share_of_the_mixture(collection):
-  """--extra-experts: each extra expert's last checkpoint fills as many D_O windows as the expert, taken from the
-  random part, marked infos/source 1.. and is_expert 0; D_E is the collection's own expert, as without extras."""
+  """--extra-experts: each extra expert (its collection's recorded expert checkpoint) fills as many D_O windows as
+  the expert, taken from the random part, marked infos/source 1.. and is_expert 0; D_E is the collection's own
+  expert, as without extras."""
   root, _ = collection
   src = str((root / "other" / "training").resolve())
   offline, expert = load_pair(root / "extra")
   last = offline.attrs["expert_checkpoint"]
+  steps = json.loads((root / "other" / "training" / "done.json").read_text())["checkpoints"]
+  theirs = json.loads((root / "other" / "collect.json").read_text())["results"]["expert"]["checkpoint"]
+  assert theirs == steps[1] != steps[-1]
   k, n = round(SMOKE.offline_episodes * SMOKE.expert_share), SMOKE.offline_episodes
   window = lambda x: x.reshape(-1, T)[:, 0].tolist()
   assert window(offline.infos["source"]) == [0] * (n - k) + [1] * k
   assert window(offline.infos["is_expert"].astype(int)) == [0] * (n - 2 * k) + [1] * k + [0] * k
-  assert window(offline.infos["checkpoint"]) == [-1] * (n - 2 * k) + [last] * 2 * k
-  assert json.loads(offline.attrs["extra_experts"]) == [{"checkpoint": last, "heading_deg": 0.0, "source": 1}]
+  assert window(offline.infos["checkpoint"]) == [-1] * (n - 2 * k) + [last] * k + [theirs] * k
+  assert json.loads(offline.attrs["extra_experts"]) == [{"checkpoint": theirs, "heading_deg": 0.0, "source": 1}]
   res = _results(root / "extra")
-  assert res["extra_experts"] == [{"source": 1, "checkpoint": last, "heading_deg": 0.0, "from": src, "rows": k * T}]
+  assert res["extra_experts"] == [{"source": 1, "checkpoint": theirs, "heading_deg": 0.0, "from": src,
+                                   "rows": k * T}]
+  # A run whose collection recorded no expert (a PPO run alone): its last checkpoint.
+  assert d4rl.recorded_expert(root / "mixture" / "training", {"checkpoints": steps}) == _results(
+      root / "mixture")["expert"]["checkpoint"]
+  lone = root / "lone" / "training"
+  shutil.copytree(root / "other" / "training", lone)
+  assert d4rl.recorded_expert(lone, {"checkpoints": steps}) == steps[-1]
   assert res["rows"]["offline_expert"] == k * T
   assert json.loads((root / "extra" / "collect.json").read_text())["extra_experts"] == [src]  # resolved
   assert json.loads(offline.attrs["config"])["extra_experts"] == 1  # the files hold no path
@@ -344,10 +369,29 @@ def test_reference_returns_are_recorded(collection):
   res = _results(root / "mixture")
   ref = res["reference_returns"]
   ev = json.loads((root / "mixture" / "training" / "evaluation.json").read_text())
-  assert ref == {"random": ev["random"]["mean"], "expert": ev["expert"]["mean"]}
-  assert ev["random"]["episodes"] == ev["expert"]["episodes"] == SMOKE.reference_episodes == res["reference_episodes"]
+  step = res["expert"]["checkpoint"]
+  # The last checkpoint's reference comes with the evaluation; another expert's is measured on its own episodes.
+  mine = ev["expert"] if step == ev["key"]["checkpoints"][-1] else ev["experts"][str(step)]
+  assert ref == {"random": ev["random"]["mean"], "expert": mine["mean"]}
+  assert res["expert"]["last_checkpoint_return"] == ev["expert"]["mean"]
+  assert ev["random"]["episodes"] == mine["episodes"] == SMOKE.reference_episodes == res["reference_episodes"]
   assert all(np.isfinite(v) for v in ref.values()) and "normalized_score" in res
   assert 0 < ev["random"]["mean_length"] <= T and ev["expert"]["mean_length"] <= T
+  # --expert-checkpoint last and 0: the final and the untrained checkpoint are the expert of every expert row, D_E
+  # and the reference return; the untrained one's reference is measured on fresh episodes and kept.
+  steps = ev["key"]["checkpoints"]
+  for rule, want in (("last", steps[-1]), ("0", 0)):
+    folder = root / ("expert_" + rule)
+    r = _results(folder)
+    offline, expert = load_pair(folder)
+    assert r["expert"]["checkpoint"] == want == offline.attrs["expert_checkpoint"] and r["expert"]["rule"] == rule
+    assert np.all(offline.infos["checkpoint"] == want) and np.all(expert.infos["checkpoint"] == want)
+    kept = json.loads((folder / "training" / "evaluation.json").read_text())
+    measured = kept["expert"] if rule == "last" else kept["experts"]["0"]
+    assert r["reference_returns"] == {"random": ev["random"]["mean"], "expert": measured["mean"]}
+    assert json.loads(offline.attrs["reference_returns"]) == r["reference_returns"]
+    assert r["medium"]["checkpoint"] != want
+  assert _results(root / "expert_0")["reference_returns"]["expert"] != ev["expert"]["mean"]
   for recipe in d4rl.RECIPES:  # the same expert, seed and episodes: the same references in every folder
     assert _results(root / recipe)["reference_returns"] == ref
     assert json.loads(load_pair(root / recipe)[0].attrs["reference_returns"]) == ref
@@ -436,13 +480,27 @@ def test_finished_collection_is_reused_and_config_changes_refused(collection, tm
   old = tmp_path / "old"
   old.mkdir()
   meta = json.loads((folder / "collect.json").read_text())
-  for key in ("heading_deg", "extra_experts", "results"):
+  for key in ("heading_deg", "extra_experts", "results", "expert_checkpoint"):
     meta.pop(key)
   (old / "collect.json").write_text(json.dumps(meta))
   cfg = d4rl.configs.from_dict(d4rl.D4RLCollectConfig, d4rl.runs.comparable(meta))
   d4rl.prepare_out(old, cfg, force=False)
   with pytest.raises(UserError, match="different config.*heading_deg"):
     d4rl.prepare_out(old, dataclasses.replace(cfg, heading_deg=90.0), force=False)
+  # Before --expert-checkpoint the expert was the last checkpoint. With no file made yet (a PPO run alone, as the
+  # device scripts carry) the expert is chosen anew; with files made, only `last` continues them.
+  assert json.loads((old / "collect.json").read_text())["expert_checkpoint"] == "best"
+  (old / "collect.json").write_text(json.dumps(meta))
+  shutil.copytree(src, old / "training")
+  shutil.copy(folder / "offline.hdf5", old / "offline.hdf5")
+  with pytest.raises(UserError, match=r"made with the last PPO checkpoint as the expert.*--expert-checkpoint is "
+                                      r"'best'.*--expert-checkpoint last"):
+    d4rl.prepare_out(old, cfg, force=False)
+  assert json.loads((old / "collect.json").read_text()) == meta  # nothing rewritten
+  d4rl.prepare_out(old, dataclasses.replace(cfg, expert_checkpoint="last"), force=False)
+  assert json.loads((old / "collect.json").read_text())["expert_checkpoint"] == "last"
+  with pytest.raises(UserError, match="different config.*expert_checkpoint"):
+    d4rl.prepare_out(old, cfg, force=False)
 
 
 # --- no simulation below ------------------------------------------------------------------------------------------
@@ -458,6 +516,9 @@ def test_bad_input_names_the_option(tmp_path):
       (["--env", ENV, "--recipe", "mixture", "--expert-share", "0.01"], "--expert-share 0.01 .* gives 0 expert"),
       (["--env", ENV, "--recipe", "mixture", "--offline-episodes", "0"], "--offline-episodes must be >= 1"),
       (["--env", ENV, "--recipe", "medium", "--medium-fraction", "1"], r"--medium-fraction must be in \(0, 1\)"),
+      (["--env", ENV, "--recipe", "expert", "--expert-checkpoint", "final"],
+       r"--expert-checkpoint 'final': choose best, last, or a PPO checkpoint's env steps"),
+      (["--env", ENV, "--recipe", "expert", "--expert-checkpoint", "1.5"], r"--expert-checkpoint '1.5': choose best"),
       (["--env", ENV, "--recipe", "mixture", "--ppo.batch-size", "3"], "--ppo.batch-size x --ppo.num-minibatches"),
       (["--env", ENV, "--recipe", "mixture", "--ppo.segments", "3"], "--ppo.num-checkpoints .* multiple of --ppo.segm"),
       (["--env", ENV, "--recipe", "mixture", "--ppo-checkpoint", str(tmp_path / "nope")], "--ppo-checkpoint .*not a"),
@@ -533,3 +594,15 @@ def test_plan_and_medium_choice():
   assert d4rl.pick_medium([0.0, 10.0, 35.0, 80.0, 100.0], 100.0, 1 / 3) == 2
   assert d4rl.pick_medium([0.0, 90.0, 100.0], 100.0, 1 / 3) == 0     # the expert itself is never "medium"
   assert d4rl.pick_medium([5.0, 100.0], 100.0, 1 / 3) == 0
+  assert d4rl.pick_medium([0.0, 100.0, 20.0, 35.0], 100.0, 1 / 3, expert=1) == 3  # the chosen expert is left out
+  assert d4rl.pick_medium([100.0], 100.0, 1 / 3, expert=0) == 0
+
+
+def test_expert_checkpoint_rules():
+  steps, returns = [0, 10, 20, 30], [1.0, 50.0, 50.0, 20.0]
+  assert d4rl.pick_expert(returns, steps, "best") == 2  # of equal returns the later checkpoint
+  assert d4rl.pick_expert(returns, steps, "last") == 3
+  assert d4rl.pick_expert(returns, steps, "10") == 1 and d4rl.pick_expert(returns, steps, "0") == 0
+  with pytest.raises(UserError, match=r"--expert-checkpoint 15: RUN has no checkpoint at 15 env steps; its "
+                                      r"checkpoints: 0, 10, 20, 30"):
+    d4rl.pick_expert(returns, steps, "15", where="RUN")

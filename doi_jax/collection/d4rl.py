@@ -15,7 +15,8 @@ single expert trajectory SMODICE's code uses). Recipes (D_O, `offline_episodes` 
 
   random   uniform random actions in [-1, 1]                                              (D4RL "random")
   medium   the PPO checkpoint whose return is nearest `medium_fraction` (1/3) of the expert's (D4RL "medium")
-  expert   the final PPO policy                                                          (D4RL "expert")
+  expert   the expert: by `expert_checkpoint`, the checkpoint of highest return (best), the final one (last) or a
+           given one                                                                       (D4RL "expert")
   mixture  SMODICE's offline-imitation D_O: random windows and a share `expert_share` of expert windows. The
            `d4rl` config has 1000 random + 200 expert episodes (walker2d: 1000 + 100), SMODICE's counts
            (JasonMa2016/SMODICE run_oil_observations.py: num_expert_traj 200, 100 for walker2d).
@@ -26,6 +27,11 @@ Policies act stochastically (a sample of the tanh-Gaussian, as in PPO's training
 Rows: windows of `episode_length` (1000) steps, each from a fresh reset, episodes auto-reset inside; the window's
 last row is a time-out (doi_jax/collection/rollout.py). infos/checkpoint is the PPO checkpoint's env steps (-1:
 random actions), infos/is_expert marks the expert's rows; infos/qpos, qvel, base_height as in D4RL.
+
+The expert (D_E, the expert windows of D_O and the expert reference return) is the checkpoint `expert_checkpoint`
+says: `best` (default) the one of highest mean return over `eval_episodes` episodes, its reference return then
+measured again on `reference_episodes` fresh episodes; `last` the final one; or one named by its env steps. PPO's
+last checkpoint is not always its best (HalfCheetah: experiments/results/d4rl/README.md).
 
 DIR/collect.json: the config, provenance, and, once done, `reference_returns` {random, expert} (mean return of the
 first episode of `reference_episodes` windows of each policy: the normalised score is 100 (R - random) / (expert -
@@ -65,7 +71,9 @@ ENVS = ("walker2d", "halfcheetah", "ant")
 RECIPES = ("random", "medium", "expert", "mixture")
 DATA_FILES = ("offline.hdf5", "expert.hdf5")
 RESULT_KEYS = ("results",)  # added to collect.json at the end; a resume ignores them
-STREAM_OFFLINE, STREAM_EXPERT, STREAM_EVAL = 0, 1, 2
+STREAM_OFFLINE, STREAM_EXPERT, STREAM_EVAL, STREAM_REFERENCE = 0, 1, 2, 3
+EXPERT_RULES = ("best", "last")
+LEGACY_EXPERT_CHECKPOINT = "last"  # what a collection made before the option existed used
 EXIT_OUT_OF_TIME = 3
 
 
@@ -89,6 +97,8 @@ class D4RLCollectConfig:
   """Policies act with the tanh of the mean instead of sampling (data and reference returns)."""
   medium_fraction: float = 1 / 3
   """recipe medium: the checkpoint whose mean return is nearest this fraction of the expert's (D4RL: 1/3)."""
+  expert_checkpoint: str = "best"
+  """The expert: best (the checkpoint of highest mean return over eval_episodes), last, or a checkpoint's env steps."""
   eval_episodes: int = 32
   """Episodes per PPO checkpoint to measure its return (picks the medium checkpoint)."""
   reference_episodes: int = 100
@@ -104,8 +114,9 @@ class D4RLCollectConfig:
   heading_deg: float = 0.0
   """ant only: the direction (deg from +x towards +y) the expert is rewarded for running in; 0 = gym's +x."""
   extra_experts: tuple[str, ...] = ()
-  # Each extra expert's last checkpoint fills as many D_O windows as the expert, taken from the random part, with
-  # infos/source j + 1 and infos/is_expert 0; D_E stays this collection's expert.
+  # Each extra expert (that collection's own expert checkpoint, from its collect.json; the last one if it recorded
+  # none) fills as many D_O windows as the expert, taken from the random part, with infos/source j + 1 and
+  # infos/is_expert 0; D_E stays this collection's expert.
   """recipe mixture: other finished collections' training/ folders (same env), each filling the expert's share of D_O."""
 
 
@@ -169,6 +180,10 @@ def validate_config(cfg: D4RLCollectConfig) -> None:
     raise UserError(f"--extra-experts adds episodes to recipe mixture's D_O; --recipe is {cfg.recipe!r}")
   if not 0 < cfg.medium_fraction < 1:
     raise UserError(f"--medium-fraction must be in (0, 1), got {cfg.medium_fraction}")
+  rule = cfg.expert_checkpoint
+  if rule not in EXPERT_RULES and not (rule.isascii() and rule.isdigit()):
+    raise UserError(f"--expert-checkpoint {rule!r}: choose best, last, or a PPO checkpoint's env steps (a whole "
+                    "number, as in training/done.json's checkpoints)")
   if not np.isfinite(cfg.heading_deg):
     raise UserError(f"--heading-deg must be a finite angle in degrees, got {cfg.heading_deg}")
   if cfg.heading_deg != 0.0 and cfg.env != "ant":
@@ -202,10 +217,24 @@ def plan(cfg: D4RLCollectConfig, medium: int, expert: int, extra: int = 0) -> di
           "expert": np.asarray([exp] * cfg.expert_episodes, np.int32).reshape(-1, 3)}
 
 
-def pick_medium(returns: list[float], expert_return: float, fraction: float) -> int:
-  """Index of the checkpoint (the last, the expert, excluded unless it is the only one) whose mean return is nearest
-  `fraction` of the expert's."""
-  candidates = range(max(len(returns) - 1, 1))
+def pick_expert(returns: list[float], steps: list[int], rule: str, where: str = "the PPO run") -> int:
+  """Index of the expert checkpoint by `rule` (--expert-checkpoint): best = the highest mean return (of equal ones
+  the later), last = the final checkpoint, digits = the checkpoint of that many env steps (UserError if none)."""
+  if rule == "last":
+    return len(steps) - 1
+  if rule == "best":
+    return max(range(len(returns)), key=lambda i: (returns[i], i))
+  if int(rule) not in steps:
+    raise UserError(f"--expert-checkpoint {rule}: {where} has no checkpoint at {rule} env steps; its checkpoints: "
+                    f"{', '.join(map(str, steps))} (or choose best or last)")
+  return steps.index(int(rule))
+
+
+def pick_medium(returns: list[float], expert_return: float, fraction: float, expert: int | None = None) -> int:
+  """Index of the checkpoint (the expert's, by default the last, excluded unless it is the only one) whose mean
+  return is nearest `fraction` of the expert's."""
+  expert = len(returns) - 1 if expert is None else expert
+  candidates = [i for i in range(len(returns)) if i != expert] or [expert]
   return min(candidates, key=lambda i: (abs(returns[i] - fraction * expert_return), i))
 
 
@@ -215,7 +244,27 @@ def prepare_out(out: Path, cfg: D4RLCollectConfig, force: bool) -> None:
   """Checks DIR (empty, or this collection's own: same config) and writes DIR/collect.json (config, provenance):
   the Solo12 collection's check, with the results this one adds to collect.json ignored on resume."""
   from doi_jax import collect as solo12_collect
-  solo12_collect.prepare_out(out, cfg, force, ignore=runs.IGNORED_ON_RESUME + RESULT_KEYS)
+  ignore = runs.IGNORED_ON_RESUME + RESULT_KEYS
+  meta = out / "collect.json"
+  if not force and meta.exists():
+    written = [name for name in DATA_FILES if (out / name).exists()]
+    try:
+      previous = json.loads(meta.read_text())
+    except (OSError, json.JSONDecodeError):
+      previous = None  # the Solo12 check names the problem
+    if isinstance(previous, dict) and not written:
+      # Nothing made from the expert yet (a PPO run alone, e.g. carried from another machine): the expert may be
+      # chosen anew; collect.json is rewritten with this config.
+      ignore += ("expert_checkpoint",)
+    elif isinstance(previous, dict) and "expert_checkpoint" not in previous:
+      # Files of a collection made before --expert-checkpoint existed: their expert is the last checkpoint.
+      if cfg.expert_checkpoint != LEGACY_EXPERT_CHECKPOINT:
+        raise UserError(f"{str(out)!r} holds {' and '.join(written)} made with the last PPO checkpoint as the expert "
+                        f"(before --expert-checkpoint existed); --expert-checkpoint is {cfg.expert_checkpoint!r}. "
+                        "Pass --expert-checkpoint last to continue it, or collect into a new --out with "
+                        f"--ppo-checkpoint {str(out / 'training')!r}")
+      ignore += ("expert_checkpoint",)
+  solo12_collect.prepare_out(out, cfg, force, ignore=ignore)
 
 
 def check_ppo_checkpoint(cfg: D4RLCollectConfig) -> Path | None:
@@ -303,17 +352,27 @@ def check_extra_experts(cfg: D4RLCollectConfig, out, src: Path | None) -> D4RLCo
 
 
 def load_extra_experts(cfg: D4RLCollectConfig, obs_size: int, action_size: int) -> tuple[list, list[dict]]:
-  """--extra-experts (checked by check_extra_experts): each run's last policy checkpoint (stacked, leaves [1, ...])
-  and its record."""
+  """--extra-experts (checked by check_extra_experts): each run's expert checkpoint (stacked, leaves [1, ...]) and
+  its record."""
   stacks, records = [], []
   for j, folder in enumerate(cfg.extra_experts):
     src = Path(folder)
     done = json.loads((src / "done.json").read_text())
     trained = configs.from_dict(PPOConfig, done["ppo"])
-    last = int(done["checkpoints"][-1])
-    stacks.append(ppo_expert.load_policies(src, trained, obs_size, action_size, [last]))
-    records.append({"source": j + 1, "checkpoint": last, "heading_deg": trained_heading(src)})
+    step = recorded_expert(src, done)
+    stacks.append(ppo_expert.load_policies(src, trained, obs_size, action_size, [step]))
+    records.append({"source": j + 1, "checkpoint": step, "heading_deg": trained_heading(src)})
   return stacks, records
+
+
+def recorded_expert(training: Path, done: dict) -> int:
+  """The expert checkpoint of the collection that `training` belongs to (its collect.json's results), or the run's
+  last checkpoint when that collection recorded none (not finished, or a PPO run alone)."""
+  try:
+    step = int(json.loads((training.parent / "collect.json").read_text())["results"]["expert"]["checkpoint"])
+  except (OSError, ValueError, KeyError, TypeError):
+    return int(done["checkpoints"][-1])
+  return step if step in done["checkpoints"] else int(done["checkpoints"][-1])
 
 
 # --- the collection ---------------------------------------------------------------------------------------------
@@ -353,6 +412,23 @@ def _evaluation(training: Path, chunk_fn, stack, steps: list[int], cfg: D4RLColl
   ev = {"key": key, **ev}
   write_json(path, ev)
   return ev
+
+
+def _expert_reference(training: Path, ev: dict, chunk_fn, stack, steps: list[int], expert: int,
+                      cfg: D4RLCollectConfig) -> dict:
+  """The expert's reference return: the evaluation's own (of the last checkpoint) when the expert is the last,
+  else `reference_episodes` fresh episodes of the expert checkpoint, kept in evaluation.json under "experts"."""
+  from doi_jax.collection import rollout
+  from doi_jax.fileio import write_json
+  if expert == len(steps) - 1:
+    return ev["expert"]
+  kept = ev.setdefault("experts", {})
+  if str(steps[expert]) not in kept:
+    kept[str(steps[expert])] = rollout.evaluate_policy(
+        chunk_fn, stack, expert, episodes=cfg.reference_episodes, deterministic=cfg.deterministic,
+        num_windows=cfg.collect_envs, seed=cfg.seed, stream=STREAM_REFERENCE)
+    write_json(training / "evaluation.json", ev)
+  return kept[str(steps[expert])]
 
 
 def _write(path: Path, specs: np.ndarray, stream: int, chunk_fn, stack, steps, cfg, attrs: dict, progress: bool,
@@ -404,9 +480,12 @@ def collect(cfg: D4RLCollectConfig, out, force: bool = False, progress: bool = T
   log(f"evaluating {len(steps)} PPO checkpoints and the reference policies")
   ev = _evaluation(training, chunk_fn, stack, steps, cfg)
   returns = [c["mean"] for c in ev["checkpoints"]]
-  r_random, r_expert = ev["random"]["mean"], ev["expert"]["mean"]
-  expert = len(steps) - 1
-  medium = pick_medium(returns, r_expert, cfg.medium_fraction)
+  expert = pick_expert(returns, steps, cfg.expert_checkpoint, where=str(training))
+  ev_expert = _expert_reference(training, ev, chunk_fn, stack, steps, expert, cfg)
+  r_random, r_expert = ev["random"]["mean"], ev_expert["mean"]
+  log(f"expert: checkpoint {steps[expert]:,} (--expert-checkpoint {cfg.expert_checkpoint}), return {r_expert:.1f} "
+      f"over {ev_expert['episodes']} episodes")
+  medium = pick_medium(returns, r_expert, cfg.medium_fraction, expert)
   reference = {"random": r_random, "expert": r_expert}
   extra_stacks, extras = load_extra_experts(cfg, env.observation_size, env.action_size)
   if extras:  # their policies follow this run's checkpoints in the stack the data are rolled out from
@@ -441,11 +520,12 @@ def collect(cfg: D4RLCollectConfig, out, force: bool = False, progress: bool = T
       "normalized_score": "100 * (R - reference_returns.random) / (reference_returns.expert - "
                           "reference_returns.random)",
       "reference_episodes": cfg.reference_episodes, "random_return_std": ev["random"]["std"],
-      "expert_return_std": ev["expert"]["std"],
+      "expert_return_std": ev_expert["std"],
       "checkpoint_returns": {str(s): c["mean"] for s, c in zip(steps, ev["checkpoints"])},
       "medium": {"checkpoint": steps[medium], "return": returns[medium],
                  "fraction_of_expert": returns[medium] / r_expert if r_expert else None},
-      "expert": {"checkpoint": steps[expert], "return": r_expert},
+      "expert": {"checkpoint": steps[expert], "return": r_expert, "rule": cfg.expert_checkpoint,
+                 "eval_return": returns[expert], "last_checkpoint_return": ev["expert"]["mean"]},
       "rows": {"offline": offline.num_rows, "offline_expert": int(is_exp.sum()),
                "expert": int(expert_data.observations.shape[0])},
       "extra_experts": [{**r, "from": f, "rows": int((offline.infos["source"] == r["source"]).sum())}

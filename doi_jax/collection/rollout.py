@@ -113,24 +113,38 @@ def dataset_rows(rows: dict, spec: np.ndarray, checkpoint_steps, own: int | None
   return out
 
 
-def evaluate(chunk_fn, stack, num_checkpoints: int, *, eval_episodes: int, reference_episodes: int,
-             deterministic: bool, num_windows: int, seed: int, stream: int) -> dict:
-  """Mean first-episode returns: of every checkpoint (`eval_episodes` windows each) and of the two reference
-  policies, uniform random actions and the last checkpoint (the expert), `reference_episodes` windows each."""
-  det = int(deterministic)
-  C = num_checkpoints
-  specs = np.asarray([(c, det, 0) for c in range(C) for _ in range(eval_episodes)]
-                     + [(SPEC_RANDOM, 0, 0)] * reference_episodes + [(C - 1, det, 1)] * reference_episodes, np.int32)
+def _stats(returns: np.ndarray, lengths: np.ndarray) -> dict:
+  return {"mean": float(returns.mean()), "std": float(returns.std()), "episodes": int(returns.size),
+          "mean_length": float(lengths.mean())}
+
+
+def _returns(chunk_fn, stack, specs: np.ndarray, num_windows: int, seed: int, stream: int):
   returns, lengths = [], []
   for rows, _ in chunks(chunk_fn, stack, specs, num_windows, seed, stream):
     r, n = first_episode_returns(rows)
     returns.append(r)
     lengths.append(n)
-  R, L = np.concatenate(returns), np.concatenate(lengths)
-  ce = C * eval_episodes
-  per_ckpt = R[:ce].reshape(C, eval_episodes)
-  stats = lambda x, n: {"mean": float(x.mean()), "std": float(x.std()), "episodes": int(x.size),
-                        "mean_length": float(n.mean())}
-  return {"checkpoints": [stats(per_ckpt[c], L[c * eval_episodes:(c + 1) * eval_episodes]) for c in range(C)],
-          "random": stats(R[ce:ce + reference_episodes], L[ce:ce + reference_episodes]),
-          "expert": stats(R[ce + reference_episodes:], L[ce + reference_episodes:])}
+  return np.concatenate(returns), np.concatenate(lengths)
+
+
+def evaluate(chunk_fn, stack, num_checkpoints: int, *, eval_episodes: int, reference_episodes: int,
+             deterministic: bool, num_windows: int, seed: int, stream: int) -> dict:
+  """Mean first-episode returns: of every checkpoint (`eval_episodes` windows each) and of the two reference
+  policies, uniform random actions and the last checkpoint, `reference_episodes` windows each (the expert's
+  reference when the last checkpoint is the expert; `evaluate_policy` measures another one)."""
+  det = int(deterministic)
+  C = num_checkpoints
+  specs = np.asarray([(c, det, 0) for c in range(C) for _ in range(eval_episodes)]
+                     + [(SPEC_RANDOM, 0, 0)] * reference_episodes + [(C - 1, det, 1)] * reference_episodes, np.int32)
+  R, L = _returns(chunk_fn, stack, specs, num_windows, seed, stream)
+  ce, e = C * eval_episodes, eval_episodes
+  return {"checkpoints": [_stats(R[c * e:(c + 1) * e], L[c * e:(c + 1) * e]) for c in range(C)],
+          "random": _stats(R[ce:ce + reference_episodes], L[ce:ce + reference_episodes]),
+          "expert": _stats(R[ce + reference_episodes:], L[ce + reference_episodes:])}
+
+
+def evaluate_policy(chunk_fn, stack, index: int, *, episodes: int, deterministic: bool, num_windows: int, seed: int,
+                    stream: int) -> dict:
+  """The mean first-episode return of checkpoint `index` over `episodes` windows (a reference return)."""
+  specs = np.asarray([(index, int(deterministic), 1)] * episodes, np.int32)
+  return _stats(*_returns(chunk_fn, stack, specs, num_windows, seed, stream))
