@@ -391,6 +391,9 @@ def test_reference_returns_are_recorded(collection):
     assert r["reference_returns"] == {"random": ev["random"]["mean"], "expert": measured["mean"]}
     assert json.loads(offline.attrs["reference_returns"]) == r["reference_returns"]
     assert r["medium"]["checkpoint"] != want
+    worse = r["reference_returns"]["expert"] <= r["reference_returns"]["random"]
+    assert bool(r["warnings"]) == worse and all("normalised scores against it have no meaning" in w
+                                                for w in r["warnings"])
   assert _results(root / "expert_0")["reference_returns"]["expert"] != ev["expert"]["mean"]
   for recipe in d4rl.RECIPES:  # the same expert, seed and episodes: the same references in every folder
     assert _results(root / recipe)["reference_returns"] == ref
@@ -499,8 +502,23 @@ def test_finished_collection_is_reused_and_config_changes_refused(collection, tm
   assert json.loads((old / "collect.json").read_text()) == meta  # nothing rewritten
   d4rl.prepare_out(old, dataclasses.replace(cfg, expert_checkpoint="last"), force=False)
   assert json.loads((old / "collect.json").read_text())["expert_checkpoint"] == "last"
-  with pytest.raises(UserError, match="different config.*expert_checkpoint"):
+  # A finished folder asked for another expert: the way without training again (not --force), nothing rewritten.
+  before = (old / "collect.json").read_text()
+  with pytest.raises(UserError, match=r"made with --expert-checkpoint 'last'; this command has 'best'.*new --out with "
+                                      r"--ppo-checkpoint .*old/training.*--force would delete the PPO run"):
     d4rl.prepare_out(old, cfg, force=False)
+  with pytest.raises(UserError, match="different config.*seed"):  # other fields too: the full list of differences
+    d4rl.prepare_out(old, dataclasses.replace(cfg, seed=5), force=False)
+  assert (old / "collect.json").read_text() == before
+  # A step the run does not have is refused before anything is copied, trained or written, naming the folder given.
+  for where, kw in (("--ppo-checkpoint", {"ppo_checkpoint": src}), ("the PPO run this config trains", {})):
+    with pytest.raises(UserError, match=rf"--expert-checkpoint 7: {where}.* has no checkpoint at 7 env steps; its "
+                                        r"checkpoints: 0, \d+, \d+"):
+      collect.collect_dataset(tmp_path / "e7", "d4rl_smoke", env=ENV, recipe="expert", expert_checkpoint="7",
+                              progress=False, **kw)
+    assert not (tmp_path / "e7").exists()
+  planned, _ = d4rl.known_checkpoints(SMOKE, tmp_path / "nothing", None)
+  assert planned == json.loads((root / "mixture" / "training" / "done.json").read_text())["checkpoints"]
 
 
 # --- no simulation below ------------------------------------------------------------------------------------------
@@ -519,6 +537,7 @@ def test_bad_input_names_the_option(tmp_path):
       (["--env", ENV, "--recipe", "expert", "--expert-checkpoint", "final"],
        r"--expert-checkpoint 'final': choose best, last, or a PPO checkpoint's env steps"),
       (["--env", ENV, "--recipe", "expert", "--expert-checkpoint", "1.5"], r"--expert-checkpoint '1.5': choose best"),
+      (["--env", ENV, "--recipe", "expert", "--expert-checkpoint", "0640"], r"'0640': .*without leading zeros"),
       (["--env", ENV, "--recipe", "mixture", "--ppo.batch-size", "3"], "--ppo.batch-size x --ppo.num-minibatches"),
       (["--env", ENV, "--recipe", "mixture", "--ppo.segments", "3"], "--ppo.num-checkpoints .* multiple of --ppo.segm"),
       (["--env", ENV, "--recipe", "mixture", "--ppo-checkpoint", str(tmp_path / "nope")], "--ppo-checkpoint .*not a"),

@@ -90,7 +90,7 @@ class D4RLCollectConfig:
   offline_episodes: int = 1200
   """Windows of D_O: offline.hdf5 has offline_episodes x episode_length rows."""
   expert_share: float = 1 / 6
-  """Share of D_O's windows from the expert in recipe mixture, in (0, 1) (1/6: 200 of 1200)."""
+  """Share of D_O's windows from the expert in recipe mixture, in (0, 1) (d4rl: 1/6, 200 of 1200; walker2d 1/11)."""
   expert_episodes: int = 1
   """Windows of D_E (expert.hdf5: expert states); 1 = SMODICE's single expert trajectory."""
   deterministic: bool = False
@@ -98,9 +98,9 @@ class D4RLCollectConfig:
   medium_fraction: float = 1 / 3
   """recipe medium: the checkpoint whose mean return is nearest this fraction of the expert's (D4RL: 1/3)."""
   expert_checkpoint: str = "best"
-  """The expert: best (the checkpoint of highest mean return over eval_episodes), last, or a checkpoint's env steps."""
+  """The expert: best (the checkpoint of highest mean return over --eval-episodes; its reference return is then measured again on --reference-episodes fresh ones), last, or a checkpoint's env steps (training/done.json's checkpoints)."""
   eval_episodes: int = 32
-  """Episodes per PPO checkpoint to measure its return (picks the medium checkpoint)."""
+  """Episodes per PPO checkpoint to measure its return (picks the medium checkpoint, and the best one as the expert)."""
   reference_episodes: int = 100
   """Episodes of the random policy and of the expert for the reference returns (normalised score)."""
   collect_envs: int = 1000
@@ -181,9 +181,9 @@ def validate_config(cfg: D4RLCollectConfig) -> None:
   if not 0 < cfg.medium_fraction < 1:
     raise UserError(f"--medium-fraction must be in (0, 1), got {cfg.medium_fraction}")
   rule = cfg.expert_checkpoint
-  if rule not in EXPERT_RULES and not (rule.isascii() and rule.isdigit()):
+  if rule not in EXPERT_RULES and not (rule.isascii() and rule.isdigit() and rule == str(int(rule))):
     raise UserError(f"--expert-checkpoint {rule!r}: choose best, last, or a PPO checkpoint's env steps (a whole "
-                    "number, as in training/done.json's checkpoints)")
+                    "number without leading zeros, as in training/done.json's checkpoints)")
   if not np.isfinite(cfg.heading_deg):
     raise UserError(f"--heading-deg must be a finite angle in degrees, got {cfg.heading_deg}")
   if cfg.heading_deg != 0.0 and cfg.env != "ant":
@@ -264,6 +264,13 @@ def prepare_out(out: Path, cfg: D4RLCollectConfig, force: bool) -> None:
                         "Pass --expert-checkpoint last to continue it, or collect into a new --out with "
                         f"--ppo-checkpoint {str(out / 'training')!r}")
       ignore += ("expert_checkpoint",)
+    elif isinstance(previous, dict) and previous["expert_checkpoint"] != cfg.expert_checkpoint:
+      rest = ignore + ("expert_checkpoint",)
+      if not runs.config_diff(runs.comparable(configs.to_dict(cfg), rest), runs.comparable(previous, rest)):
+        raise UserError(f"{str(out)!r} holds {' and '.join(written)} made with --expert-checkpoint "
+                        f"{previous['expert_checkpoint']!r}; this command has {cfg.expert_checkpoint!r}. For another "
+                        f"expert from the same PPO run, without training again, collect into a new --out with "
+                        f"--ppo-checkpoint {str(out / 'training')!r} (--force would delete the PPO run too)")
   solo12_collect.prepare_out(out, cfg, force, ignore=ignore)
 
 
@@ -365,6 +372,20 @@ def load_extra_experts(cfg: D4RLCollectConfig, obs_size: int, action_size: int) 
   return stacks, records
 
 
+def known_checkpoints(cfg: D4RLCollectConfig, out: Path, src: Path | None) -> tuple[list[int], str]:
+  """The env steps of the PPO checkpoints the expert is chosen from, and where they come from (for messages): the
+  finished run's (--ppo-checkpoint, or DIR/training's), else the ones the config's PPO run will save."""
+  for folder, where in ((src, f"--ppo-checkpoint {cfg.ppo_checkpoint!r}"), (out / "training", str(out / "training"))):
+    if folder is not None and (folder / "done.json").is_file():
+      try:
+        return [int(x) for x in json.loads((folder / "done.json").read_text())["checkpoints"]], where
+      except (OSError, ValueError, KeyError, TypeError):
+        pass
+  plan = ppo_expert.planned_steps(cfg.ppo)
+  every = plan["steps_per_segment"] // plan["checkpoints_per_segment"]
+  return list(range(0, plan["total"] + 1, every)), "the PPO run this config trains (--ppo.* settings)"
+
+
 def recorded_expert(training: Path, done: dict) -> int:
   """The expert checkpoint of the collection that `training` belongs to (its collect.json's results), or the run's
   last checkpoint when that collection recorded none (not finished, or a PPO run alone)."""
@@ -454,6 +475,9 @@ def collect(cfg: D4RLCollectConfig, out, force: bool = False, progress: bool = T
   validate_config(cfg)
   src = check_ppo_checkpoint(cfg)
   cfg = check_extra_experts(cfg, out, src)
+  steps_known, where = known_checkpoints(cfg, Path(out), src)
+  if cfg.expert_checkpoint not in EXPERT_RULES:  # a named step: refused before anything is trained or written
+    pick_expert([0.0] * len(steps_known), steps_known, cfg.expert_checkpoint, where=where)
   t0 = time.time()
   import envs
   from doi_jax.fileio import write_json
@@ -480,11 +504,16 @@ def collect(cfg: D4RLCollectConfig, out, force: bool = False, progress: bool = T
   log(f"evaluating {len(steps)} PPO checkpoints and the reference policies")
   ev = _evaluation(training, chunk_fn, stack, steps, cfg)
   returns = [c["mean"] for c in ev["checkpoints"]]
-  expert = pick_expert(returns, steps, cfg.expert_checkpoint, where=str(training))
+  expert = pick_expert(returns, steps, cfg.expert_checkpoint, where=where)
   ev_expert = _expert_reference(training, ev, chunk_fn, stack, steps, expert, cfg)
   r_random, r_expert = ev["random"]["mean"], ev_expert["mean"]
   log(f"expert: checkpoint {steps[expert]:,} (--expert-checkpoint {cfg.expert_checkpoint}), return {r_expert:.1f} "
       f"over {ev_expert['episodes']} episodes")
+  warnings = []
+  if r_expert <= r_random:
+    warnings.append(f"the expert (checkpoint {steps[expert]}) returns {r_expert:.2f}, not more than the random "
+                    f"policy's {r_random:.2f}: normalised scores against it have no meaning")
+    print(f"{PROG}: warning: {warnings[-1]}", file=sys.stderr, flush=True)
   medium = pick_medium(returns, r_expert, cfg.medium_fraction, expert)
   reference = {"random": r_random, "expert": r_expert}
   extra_stacks, extras = load_extra_experts(cfg, env.observation_size, env.action_size)
@@ -535,6 +564,7 @@ def collect(cfg: D4RLCollectConfig, out, force: bool = False, progress: bool = T
               "segments": done["segments"], "planned": ppo_expert.planned_steps(trained),
               "from": str(src) if src is not None else None},
       "seconds": {"train": t_train, "evaluate": t_eval, "total": time.time() - t0},
+      "warnings": warnings,
   }
   record = json.loads((out / "collect.json").read_text())
   write_json(out / "collect.json", {**record, "results": results})
@@ -630,7 +660,8 @@ def main(argv: list[str]) -> int:
   print(f"{PROG}: {cmd.cfg.env} {cmd.cfg.recipe}: wrote {cmd.out}/offline.hdf5 ({res['rows']['offline']} rows, "
         f"{res['rows']['offline_expert']} expert{extras}) and {cmd.out}/expert.hdf5 ({res['rows']['expert']} rows) in "
         f"{res['seconds']['total']:.0f} s (training {res['seconds']['train']:.0f} s); returns: random "
-        f"{ref['random']:.1f}, medium {res['medium']['return']:.1f}, expert {ref['expert']:.1f}\n"
+        f"{ref['random']:.1f}, medium {res['medium']['return']:.1f}, expert {ref['expert']:.1f} (checkpoint "
+        f"{res['expert']['checkpoint']:,}, --expert-checkpoint {res['expert']['rule']})\n"
         f"next: doi train --data {cmd.out} --config d4rl{extra} --out RUN --epsilon 0 0.5 1 2 4   "
         f"(on 2 CPU cores: --config d4rl_cpu)")
   return 0
