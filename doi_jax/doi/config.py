@@ -276,13 +276,17 @@ steps π_E scored 15-110 (normalised) on a HalfCheetah mixture over three seeds,
 0.234-0.236), but `default`'s documented results were measured without it."""
 
 D4RL = dataclasses.replace(PAPER, classifier_steps=1500, classifier_hidden=(64, 64), disc_observations=(),
-                           bc_sampling="weighted", expert_bc_sampling=None)
+                           bc_sampling="weighted", expert_bc_sampling=None, expert_policy_steps=90000)
 """`paper` for the D4RL envs (a GPU): the state classifier of `default` (64-64, 1500 steps). The classifier sees the
 whole observation there; `paper`'s 256-256 classifier trained 10000 steps separates the expert's states so sharply
 that η_E collapses onto a handful of rows (effective sample size < 0.05 %) and π_E scored 30 on the CPU
 HalfCheetah mixture, against 93 / 113 / 114 (seeds 0 / 1 / 2) with this one (experiments/results/d4rl_cpu/). The
 discriminator sees the datasets' `disc_projection` (x velocity, torso height and pitch) and the BC is weighted, as in
-the CPU measurements."""
+the CPU measurements. π_E gets 90000 weighted-BC steps (`paper`: 20000), as many as an ε = 0 skill gets in all (π_E's
+20000 + 350 × 200 in the loop): on a 240k-row mixture of the GPU HalfCheetah expert's data (CPU, V_E 50000 steps,
+16 episodes) π_E scored 61.7 with 20000 and 98.9 with 90000 (BC on the expert rows: 102.1 / 103.3), and on the GPU
+mixtures, trained with 20000, π_E scored 79.8 (HalfCheetah) and 96.2 (Walker2d) against its ε = 0 skills' 97.9-100.4
+and 101.8-101.9 (experiments/results/d4rl_cpu/halfcheetah_gpuexpert_bc_steps/, experiments/results/d4rl/)."""
 
 NAMED = {"default": DEFAULT, "paper": PAPER, "d4rl": D4RL, "d4rl_cpu": D4RL_CPU}
 
