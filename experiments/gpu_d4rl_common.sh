@@ -21,6 +21,7 @@ unpack_carry() {
   fi
 }
 # carried DIR: DIR's collection finished on an earlier machine: its collect.json (with results) and its PPO run
-# came back in the carry, its .hdf5 files did not (they are made again from the kept policies, same bytes)
+# came back in the carry, its .hdf5 files did not (they are made again from the kept policies: the same bytes for
+# the same --expert-checkpoint)
 carried() { [ ! -e "$1/offline.hdf5" ] && [ ! -e "$1/expert.hdf5" ] && grep -q '"results"' "$1/collect.json" 2>/dev/null \
             && { [ -e "$1/training/done.json" ] || [ -e "${1%-*}-mixture/training/done.json" ]; }; }

@@ -246,31 +246,30 @@ def prepare_out(out: Path, cfg: D4RLCollectConfig, force: bool) -> None:
   from doi_jax import collect as solo12_collect
   ignore = runs.IGNORED_ON_RESUME + RESULT_KEYS
   meta = out / "collect.json"
-  if not force and meta.exists():
+  try:
+    previous = json.loads(meta.read_text()) if meta.exists() and not force else None
+  except (OSError, json.JSONDecodeError):
+    previous = None  # the Solo12 check names the problem
+  if isinstance(previous, dict):
     written = [name for name in DATA_FILES if (out / name).exists()]
-    try:
-      previous = json.loads(meta.read_text())
-    except (OSError, json.JSONDecodeError):
-      previous = None  # the Solo12 check names the problem
-    if isinstance(previous, dict) and not written:
-      # Nothing made from the expert yet (a PPO run alone, e.g. carried from another machine): the expert may be
-      # chosen anew; collect.json is rewritten with this config.
-      ignore += ("expert_checkpoint",)
-    elif isinstance(previous, dict) and "expert_checkpoint" not in previous:
-      # Files of a collection made before --expert-checkpoint existed: their expert is the last checkpoint.
-      if cfg.expert_checkpoint != LEGACY_EXPERT_CHECKPOINT:
-        raise UserError(f"{str(out)!r} holds {' and '.join(written)} made with the last PPO checkpoint as the expert "
-                        f"(before --expert-checkpoint existed); --expert-checkpoint is {cfg.expert_checkpoint!r}. "
-                        "Pass --expert-checkpoint last to continue it, or collect into a new --out with "
-                        f"--ppo-checkpoint {str(out / 'training')!r}")
-      ignore += ("expert_checkpoint",)
-    elif isinstance(previous, dict) and previous["expert_checkpoint"] != cfg.expert_checkpoint:
+    # A collection made before --expert-checkpoint existed used the last checkpoint.
+    before = previous.get("expert_checkpoint", LEGACY_EXPERT_CHECKPOINT)
+    if written and before != cfg.expert_checkpoint:
       rest = ignore + ("expert_checkpoint",)
-      if not runs.config_diff(runs.comparable(configs.to_dict(cfg), rest), runs.comparable(previous, rest)):
-        raise UserError(f"{str(out)!r} holds {' and '.join(written)} made with --expert-checkpoint "
-                        f"{previous['expert_checkpoint']!r}; this command has {cfg.expert_checkpoint!r}. For another "
-                        f"expert from the same PPO run, without training again, collect into a new --out with "
+      fill = {k: v for k, v in configs.to_dict(type(cfg)()).items() if k not in previous}
+      if not runs.config_diff(runs.comparable(configs.to_dict(cfg), rest), runs.comparable({**fill, **previous}, rest)):
+        made = (f"made with --expert-checkpoint {before!r}; this command has {cfg.expert_checkpoint!r}"
+                if "expert_checkpoint" in previous else
+                "made with the last PPO checkpoint as the expert (before --expert-checkpoint existed); "
+                f"--expert-checkpoint is {cfg.expert_checkpoint!r}")
+        raise UserError(f"{str(out)!r} holds {' and '.join(written)} {made}. Pass --expert-checkpoint {before} to "
+                        f"continue it, or, for another "
+                        f"expert from the same PPO run without training again, collect into a new --out with "
                         f"--ppo-checkpoint {str(out / 'training')!r} (--force would delete the PPO run too)")
+    else:
+      # The same expert rule, or nothing made from the expert yet (a PPO run alone, e.g. carried from another
+      # machine: the expert is chosen anew and collect.json rewritten with this config).
+      ignore += ("expert_checkpoint",)
   solo12_collect.prepare_out(out, cfg, force, ignore=ignore)
 
 
