@@ -203,6 +203,7 @@ def test_benchmark_times_our_trainer_and_bare_ppo_train_in_one_run_with_the_same
     jax.jit(lambda x: x * (3.0 + len(calls)))(np.ones(3, np.float32)).block_until_ready()
     calls.append({"num_timesteps": num_timesteps, "num_evals": num_evals, "seed": seed,
                   "restored": restore_params is not None, "cache_files": cache_files(),
+                  "ours": policy_params_fn is not None,
                   **{k: v for k, v in kw.items() if k != "network_factory"}})
     t = ppo_expert.params_template(SMOKE.ppo, environment.observation_size, environment.action_size)
     params = (t["normalizer"], t["policy"], t["value"])
@@ -233,12 +234,12 @@ def test_benchmark_times_our_trainer_and_bare_ppo_train_in_one_run_with_the_same
     jax.jit(lambda x: x * 2.0)(np.ones(3, np.float32)).block_until_ready()
     live = cache_files()
     assert live, "the cache did not take the first program: the test would prove nothing"
-    r = d4rl.benchmark(collection[0] / "mixture", epochs=2)
-    # both runs compile for themselves: nothing was written to the cache while they ran (what it holds is
+    r = d4rl.benchmark(collection[0] / "mixture", epochs=2, rounds=2, isolate=False)
+    # every run compiles for itself: nothing was written to the cache while they ran (what it holds is
     # the first program and what the benchmark compiled before the runs) ...
     seen = [c.pop("cache_files") for c in calls]
-    assert seen[0] == seen[1] and r["persistent_cache"] is False
-    assert [f for f in seen[1] if f.startswith("jit__lambda")] == [f for f in live if f.startswith("jit__lambda")]
+    assert all(x == seen[0] for x in seen) and r["persistent_cache"] is False and r["isolated"] is False
+    assert [f for f in seen[-1] if f.startswith("jit__lambda")] == [f for f in live if f.startswith("jit__lambda")]
     # ... and afterwards the cache is back in use
     jax.jit(lambda x: x * 9.0)(np.ones(3, np.float32)).block_until_ready()
     assert len(cache_files()) > len(live) and jax.config.jax_enable_compilation_cache
@@ -246,12 +247,18 @@ def test_benchmark_times_our_trainer_and_bare_ppo_train_in_one_run_with_the_same
     for k, v in before.items():
       jax.config.update(k, v)
     compilation_cache.reset_cache()
-  assert len(calls) == 2 and calls[0] == calls[1]  # ours, then bare: the same ppo.train arguments
+  # two rounds, the order alternating: ours, bare, then bare, ours; the same ppo.train arguments every time
+  assert [c.pop("ours") for c in calls] == [True, False, False, True]
+  assert len(calls) == 4 and all(c == calls[0] for c in calls)
+  assert [x["order"] for x in r["rounds"]] == [["ours", "bare"], ["bare", "ours"]]
   assert calls[0]["num_evals"] == 3 and not calls[0]["restored"]
   assert r["ours_now_steps"] == r["bare_steps"] == calls[0]["num_timesteps"]
   assert r["ours_now_sps"] == [80.0, 160.0] and r["bare_sps"] == [100.0, 200.0]
   assert r["ratio_same_run_steady"] == pytest.approx(0.8)
   assert r["ratio_same_run_wall"] == pytest.approx(r["bare_wall_s"] / r["ours_now_wall_s"])
+  assert r["bare_wall_s"] == pytest.approx(float(np.median([x["bare_wall_s"] for x in r["rounds"]])))
+  with pytest.raises(UserError, match="--rounds must be at least 1"):
+    d4rl.benchmark(collection[0] / "mixture", rounds=0)
   recorded = json.loads((collection[0] / "mixture" / "training" / "done.json").read_text())
   assert r["ours_steps"] == recorded["total_steps"]  # the recorded run's figures are kept beside them
   (tmp_path / "half").mkdir()  # a collection whose PPO run is not there
@@ -260,6 +267,57 @@ def test_benchmark_times_our_trainer_and_bare_ppo_train_in_one_run_with_the_same
     d4rl.benchmark(tmp_path / "half")
   with pytest.raises(UserError, match=r"no collect.json there"):
     d4rl.benchmark(tmp_path / "missing")
+
+
+# Loaded at start-up by each benchmark child process (a sitecustomize module on its PYTHONPATH): brax's ppo.train
+# replaced by a stand-in that logs which run called it and from which process.
+FAKE_PPO_SITE = r"""
+import json, os
+from doi_jax import brax_compat
+brax_compat.install()
+from brax.training.agents.ppo import train as _brax_ppo
+from doi_jax.collection import d4rl as _d4rl, ppo_expert as _ppo_expert
+
+def _fake_train(environment, num_timesteps, num_evals, seed, progress_fn, policy_params_fn=None, **kw):
+  ours = policy_params_fn is not None
+  with open(os.environ["DOI_TEST_BENCH_LOG"], "a") as f:
+    f.write(json.dumps({"pid": os.getpid(), "ours": ours, "num_timesteps": num_timesteps}) + "\n")
+  t = _ppo_expert.params_template(_d4rl.named("d4rl_smoke", "walker2d").ppo, environment.observation_size,
+                                  environment.action_size)
+  params = (t["normalizer"], t["policy"], t["value"])
+  for i in range(num_evals):
+    if i:
+      progress_fn(i * num_timesteps // (num_evals - 1), {"training/sps": (80.0 if ours else 100.0) * i})
+    if ours:
+      policy_params_fn(i * num_timesteps // (num_evals - 1), None, params)
+  return None, params, {}
+
+_brax_ppo.train = _fake_train
+"""
+
+
+def test_benchmark_times_each_run_in_a_fresh_process_of_its_own(collection, tmp_path, monkeypatch):
+  # The real child processes (python -m doi_jax.collection.d4rl --bench DIR --only ours|bare), with ppo.train
+  # replaced in each: four runs in four processes, not this one, in the alternating order, and their figures
+  # (written by each child as JSON) are what the benchmark reports.
+  site = tmp_path / "site"
+  site.mkdir()
+  (site / "sitecustomize.py").write_text(FAKE_PPO_SITE)
+  log = tmp_path / "runs.jsonl"
+  monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(site), os.environ.get("PYTHONPATH")])))
+  monkeypatch.setenv("DOI_TEST_BENCH_LOG", str(log))
+  monkeypatch.setenv("JAX_PLATFORMS", "cpu")
+  r = d4rl.benchmark(collection[0] / "mixture", epochs=2, rounds=2)
+  runs_ = [json.loads(line) for line in log.read_text().splitlines()]
+  assert [x["ours"] for x in runs_] == [True, False, False, True]
+  assert len({x["pid"] for x in runs_}) == 4 and os.getpid() not in {x["pid"] for x in runs_}
+  assert r["isolated"] is True and [x["order"] for x in r["rounds"]] == [["ours", "bare"], ["bare", "ours"]]
+  assert r["ours_now_sps"] == [80.0, 160.0] and r["bare_sps"] == [100.0, 200.0]
+  assert r["ratio_same_run_steady"] == pytest.approx(0.8)
+  assert r["ours_now_steps"] == r["bare_steps"] == runs_[0]["num_timesteps"]
+  # a child that fails says which run, the command and its last lines
+  with pytest.raises(RuntimeError, match=r"(?s)the benchmark's ours run failed .*--only ours.*no collect.json there"):
+    d4rl._bench_child(tmp_path / "missing", "ours", 2)
 
 
 def test_files_validate_with_the_projects_loader(collection):

@@ -668,25 +668,8 @@ def main(argv: list[str]) -> int:
 
 # --- benchmark: our collector's PPO rate against bare brax ppo.train --------------------------------------------
 
-def benchmark(folder, epochs: int = 2) -> dict:
-  """Env steps per second of the finished collection in `folder` (its PPO run and the whole collection) next to
-  `brax.training.agents.ppo.train` called directly on the same env with the same settings, in this process.
-
-  ours_steady_sps: median of brax's own training/sps over our run's checkpoint intervals, each segment's first
-  (which includes compilation) left out; ours_train_sps: PPO env steps / PPO wall time (compilation, segment
-  restarts, checkpoint files included); ours_collection_sps: PPO env steps / the whole collection's time (plus the
-  evaluation and writing the files); bare_steady_sps: bare ppo.train's last interval (`epochs` intervals of our
-  segments' size). ours_now_*: our trainer run now, in this process on this device, for the same intervals and
-  with the same ppo.train arguments as the bare run (`ppo_expert.our_ppo_rate`, into a temporary folder). JAX's
-  persistent compilation cache is switched off for both, so that each compiles its programs itself: with it on,
-  the second run would load what the first compiled (on an H200, Walker2d: our run 113 s, then bare 70 s for
-  the same steps at the same steady rate). What stays in the process (XLA's in-memory autotuning results, JAX's
-  own caches) may still favour the second run, bare ppo.train, slightly. The same-run ratios
-  (ratio_same_run_steady: the last interval's brax training/sps; ratio_same_run_wall: bare wall time / ours) are
-  the comparison; ours_steady/train/collection_sps come from the recorded run, which may have used another card."""
-  import envs
-  import jax
-  from jax.experimental.compilation_cache import compilation_cache
+def _bench_inputs(folder):
+  """The finished collection in `folder`: (its config, its results, the PPO run's done.json and metrics records)."""
   folder = Path(folder)
   for need in (folder / "collect.json", folder / "training" / "done.json", folder / "training" / "metrics.jsonl"):
     if not need.is_file():
@@ -699,28 +682,105 @@ def benchmark(folder, epochs: int = 2) -> dict:
   cfg = configs.from_dict(D4RLCollectConfig, runs.comparable(meta))
   done = json.loads((folder / "training" / "done.json").read_text())
   records = [json.loads(line) for line in (folder / "training" / "metrics.jsonl").read_text().splitlines()]
-  firsts = {min(r["step"] for r in records if r["segment"] == k) for k in {r["segment"] for r in records}}
-  steady = [r["training/sps"] for r in records if r["step"] not in firsts] or [r["training/sps"] for r in records]
-  trained = configs.from_dict(PPOConfig, done["ppo"])
-  collection_s = done["train_seconds"] + res["seconds"]["total"] - res["seconds"]["train"]
-  env = envs.make(cfg.env, **env_overrides(cfg))
+  return cfg, res, done, records
+
+
+BENCH_RUNS = ("ours", "bare")
+
+
+def bench_one(folder, which: str, epochs: int = 2) -> dict:
+  """One timed run, in this process, of our trainer (`which="ours"`, `ppo_expert.our_ppo_rate` into a temporary
+  folder) or bare `brax.training.agents.ppo.train` (`"bare"`, `ppo_expert.bare_ppo_rate`) on the env and PPO
+  settings of the collection in `folder`, for `epochs` of its checkpoint intervals, with JAX's persistent
+  compilation cache switched off (so that the run compiles its programs itself). Returns that run's ours_now_* or
+  bare_* figures."""
+  import envs
+  import jax
   import tempfile
+  from jax.experimental.compilation_cache import compilation_cache
+  if which not in BENCH_RUNS:
+    raise UserError(f"--only: {which!r} is not one of {', '.join(BENCH_RUNS)}")
+  cfg, _, done, _ = _bench_inputs(folder)
+  trained = configs.from_dict(PPOConfig, done["ppo"])
+  env = envs.make(cfg.env, **env_overrides(cfg))
   cache_was = jax.config.jax_enable_compilation_cache
   jax.config.update("jax_enable_compilation_cache", False)
   compilation_cache.reset_cache()  # the cache may have been looked at already in this process
   try:
+    if which == "bare":
+      return ppo_expert.bare_ppo_rate(env, trained, cfg.episode_length, epochs=epochs)
     with tempfile.TemporaryDirectory(prefix="doi-bench-") as tmp:
-      ours_now = ppo_expert.our_ppo_rate(env, cfg.env, trained, cfg.episode_length, Path(tmp) / "training",
-                                         epochs=epochs)
-    bare = ppo_expert.bare_ppo_rate(env, trained, cfg.episode_length, epochs=epochs)
+      return ppo_expert.our_ppo_rate(env, cfg.env, trained, cfg.episode_length, Path(tmp) / "training",
+                                     epochs=epochs)
   finally:
     jax.config.update("jax_enable_compilation_cache", cache_was)
     compilation_cache.reset_cache()
+
+
+def _bench_child(folder, which: str, epochs: int) -> dict:
+  """bench_one in a fresh Python process (`python -m doi_jax.collection.d4rl --bench DIR --only WHICH`): nothing
+  compiled or cached by an earlier run is there."""
+  import subprocess
+  import tempfile
+  with tempfile.TemporaryDirectory(prefix="doi-bench-") as tmp:
+    out = Path(tmp) / f"{which}.json"
+    cmd = [sys.executable, "-m", "doi_jax.collection.d4rl", "--bench", str(folder), "--only", which,
+           "--epochs", str(epochs), "--json", str(out)]
+    done = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    if done.returncode != 0 or not out.is_file():
+      tail = "\n".join(done.stdout.splitlines()[-20:])
+      raise RuntimeError(f"the benchmark's {which} run failed (exit {done.returncode}): {' '.join(cmd)}\n{tail}")
+    return json.loads(out.read_text())
+
+
+def benchmark(folder, epochs: int = 2, rounds: int = 2, isolate: bool = True) -> dict:
+  """Env steps per second of the finished collection in `folder` (its PPO run and the whole collection) next to
+  `brax.training.agents.ppo.train` called directly on the same env with the same settings, timed now on this
+  machine.
+
+  Each timed run (`bench_one`: our trainer, `ppo_expert.our_ppo_rate`, or bare ppo.train, `epochs` checkpoint
+  intervals of our segments' size, the same ppo.train arguments, no persistent compilation cache) goes in a fresh
+  process of its own (isolate=True), so neither run finds what the other compiled: in one process the second run
+  reuses JAX's and XLA's in-memory caches (on an H200, Ant: ours first 81.6 s, bare second 39.5 s for the same
+  steps at the same steady rate). `rounds` rounds alternate the order (ours then bare, bare then ours, ...) so
+  that what the machine does over time (clocks, file caches) falls on both alike; the figures are the medians
+  over rounds, each round's are kept under "rounds". isolate=False runs them in this process, ours first.
+
+  ours_steady_sps: median of brax's own training/sps over the recorded run's checkpoint intervals, each segment's
+  first (which includes compilation) left out; ours_train_sps: PPO env steps / PPO wall time (compilation, segment
+  restarts, checkpoint files included); ours_collection_sps: PPO env steps / the whole collection's time (plus
+  the evaluation and writing the files); these come from the recorded run, which may have used another card.
+  ours_now_* and bare_*: the runs now (steady: the last interval's training/sps; wall: the run's time,
+  compilation included). The comparison is the same-run ratios: ratio_same_run_steady (steady rates, ours / bare)
+  and ratio_same_run_wall (bare wall time / ours)."""
+  if rounds < 1:
+    raise UserError(f"--rounds must be at least 1, got {rounds}")
+  cfg, res, done, records = _bench_inputs(folder)
+  firsts = {min(r["step"] for r in records if r["segment"] == k) for k in {r["segment"] for r in records}}
+  steady = [r["training/sps"] for r in records if r["step"] not in firsts] or [r["training/sps"] for r in records]
+  collection_s = done["train_seconds"] + res["seconds"]["total"] - res["seconds"]["train"]
+  run = (lambda which: _bench_child(folder, which, epochs)) if isolate else (
+      lambda which: bench_one(folder, which, epochs))
+  per_round = []
+  for k in range(rounds):
+    order = BENCH_RUNS if k % 2 == 0 else BENCH_RUNS[::-1]
+    got = {}
+    for which in order:
+      got.update(run(which))
+    got["order"] = list(order)
+    got["ratio_steady"] = got["ours_now_steady_sps"] / got["bare_steady_sps"]
+    got["ratio_wall"] = got["bare_wall_s"] / got["ours_now_wall_s"]
+    per_round.append(got)
+  med = lambda key: float(np.median([r[key] for r in per_round]))
+  first = per_round[0]
   out = {"env": cfg.env, "ours_steady_sps": float(np.median(steady)),
          "ours_train_sps": done["total_steps"] / done["train_seconds"],
          "ours_collection_sps": done["total_steps"] / collection_s, "ours_steps": done["total_steps"],
          "ours_train_s": done["train_seconds"], "ours_collection_s": collection_s, "persistent_cache": False,
-         **ours_now, **bare}
+         "isolated": bool(isolate), "rounds": per_round,
+         "ours_now_sps": first["ours_now_sps"], "bare_sps": first["bare_sps"],
+         "ours_now_steps": first["ours_now_steps"], "bare_steps": first["bare_steps"],
+         **{k: med(k) for k in ("ours_now_steady_sps", "ours_now_wall_s", "bare_steady_sps", "bare_wall_s")}}
   out["ratio_same_run_steady"] = out["ours_now_steady_sps"] / out["bare_steady_sps"]
   out["ratio_same_run_wall"] = out["bare_wall_s"] / out["ours_now_wall_s"]
   out["ratio_steady"] = out["ours_steady_sps"] / out["bare_steady_sps"]
@@ -732,21 +792,39 @@ def benchmark(folder, epochs: int = 2) -> dict:
 if __name__ == "__main__":
   _p = argparse.ArgumentParser(description="benchmark a finished D4RL collection's PPO against bare brax ppo.train")
   _p.add_argument("--bench", required=True, metavar="DIR", help="a finished collection folder (the one that trained)")
-  _p.add_argument("--epochs", type=int, default=2, help="checkpoint intervals of bare ppo.train to time")
+  _p.add_argument("--epochs", type=int, default=2, help="checkpoint intervals of each timed run")
+  _p.add_argument("--rounds", type=int, default=2,
+                  help="rounds of both runs, the order alternating (ours first, then bare first, ...); medians")
+  _p.add_argument("--same-process", action="store_true",
+                  help="time both runs in this process (the second then reuses in-memory caches)")
+  _p.add_argument("--only", choices=BENCH_RUNS, default=None,
+                  help="time one run in this process and write its figures (what each fresh process does)")
   _p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
   _a = _p.parse_args()
+  from doi_jax.fileio import write_json
   try:
-    _r = benchmark(_a.bench, _a.epochs)
-  except UserError as _e:
+    if _a.only:
+      _r = bench_one(_a.bench, _a.only, _a.epochs)
+    else:
+      _r = benchmark(_a.bench, _a.epochs, rounds=_a.rounds, isolate=not _a.same_process)
+  except (UserError, RuntimeError) as _e:
     raise SystemExit(f"d4rl --bench: error: {_e}") from None
-  print(f"BENCH {_r['env']} (same run, {_r['ours_now_steps']:,} env steps each): ours steady "
-        f"{_r['ours_now_steady_sps']:,.0f} env steps/s, {_r['ours_now_wall_s']:.1f} s | bare ppo.train steady "
-        f"{_r['bare_steady_sps']:,.0f}, {_r['bare_wall_s']:.1f} s | ratio ours/bare: steady "
-        f"{_r['ratio_same_run_steady']:.3f}, wall {_r['ratio_same_run_wall']:.3f}")
-  print(f"BENCH {_r['env']} (the recorded run): ours (brax ppo.train in segments) steady {_r['ours_steady_sps']:,.0f} env steps/s, "
-        f"training end to end {_r['ours_train_sps']:,.0f}, whole collection {_r['ours_collection_sps']:,.0f} | bare "
-        f"ppo.train steady {_r['bare_steady_sps']:,.0f} (first interval {_r['bare_sps'][0]:,.0f}) | ratio ours/bare: "
-        f"steady {_r['ratio_steady']:.3f}, training {_r['ratio_train']:.3f}, collection {_r['ratio_collection']:.3f}")
+  if _a.only:
+    _w = _r.get("ours_now_wall_s", _r.get("bare_wall_s"))
+    print(f"BENCH {_a.only}: {_w:.1f} s")
+  else:
+    for _k, _x in enumerate(_r["rounds"]):
+      print(f"BENCH {_r['env']} round {_k + 1} ({' then '.join(_x['order'])}, each in "
+            f"{'a fresh process' if _r['isolated'] else 'this process'}): ours steady {_x['ours_now_steady_sps']:,.0f} "
+            f"env steps/s, {_x['ours_now_wall_s']:.1f} s | bare steady {_x['bare_steady_sps']:,.0f}, "
+            f"{_x['bare_wall_s']:.1f} s | ratio steady {_x['ratio_steady']:.3f}, wall {_x['ratio_wall']:.3f}")
+    print(f"BENCH {_r['env']} (median of {len(_r['rounds'])} rounds, {_r['ours_now_steps']:,} env steps each run): ours "
+          f"steady {_r['ours_now_steady_sps']:,.0f} env steps/s, {_r['ours_now_wall_s']:.1f} s | bare ppo.train steady "
+          f"{_r['bare_steady_sps']:,.0f}, {_r['bare_wall_s']:.1f} s | ratio ours/bare: steady "
+          f"{_r['ratio_same_run_steady']:.3f}, wall {_r['ratio_same_run_wall']:.3f}")
+    print(f"BENCH {_r['env']} (the recorded run): ours (brax ppo.train in segments) steady {_r['ours_steady_sps']:,.0f} env steps/s, "
+          f"training end to end {_r['ours_train_sps']:,.0f}, whole collection {_r['ours_collection_sps']:,.0f} | bare "
+          f"ppo.train steady {_r['bare_steady_sps']:,.0f} (first interval {_r['bare_sps'][0]:,.0f}) | ratio ours/bare: "
+          f"steady {_r['ratio_steady']:.3f}, training {_r['ratio_train']:.3f}, collection {_r['ratio_collection']:.3f}")
   if _a.json:
-    from doi_jax.fileio import write_json
     write_json(_a.json, _r)
