@@ -102,7 +102,7 @@ print(int((max(r['seconds'] for r in s) * 1.2 + 170) * $rounds))")
       t0=$(date +%s)
       echo "[bench] $(date +%T) $env: our PPO trainer and bare brax ppo.train in one run (needs ~${need}s)" | tee -a "$log"
       timeout $(( $(left) - 20 )) $PY -m doi_jax.collection.d4rl --bench "$D/$env-mixture" --rounds "$rounds" \
-        --json "$bench" 2>&1 | grep -v warp | grep -v "^W[0-9]" | tail -6 | tee -a "$log"
+        --json "$bench" 2>&1 | grep -v warp | grep -v "^W[0-9]" | tail -12 | tee -a "$log"
       echo "TIME $env bench: $(( $(date +%s) - t0 )) s" | tee -a "$log"
       pack
     else

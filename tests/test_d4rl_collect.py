@@ -307,7 +307,10 @@ def test_benchmark_times_each_run_in_a_fresh_process_of_its_own(collection, tmp_
   monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(site), os.environ.get("PYTHONPATH")])))
   monkeypatch.setenv("DOI_TEST_BENCH_LOG", str(log))
   monkeypatch.setenv("JAX_PLATFORMS", "cpu")
-  r = d4rl.benchmark(collection[0] / "mixture", epochs=2, rounds=2)
+  said = []
+  r = d4rl.benchmark(collection[0] / "mixture", epochs=2, rounds=2, log=said.append)
+  assert [m.split(": ")[1].split()[0] for m in said] == ["ours", "ours", "bare", "bare", "bare", "bare", "ours", "ours"]
+  assert all("a fresh process" in m for m in said[::2]) and all(" done in " in m for m in said[1::2])
   runs_ = [json.loads(line) for line in log.read_text().splitlines()]
   assert [x["ours"] for x in runs_] == [True, False, False, True]
   assert len({x["pid"] for x in runs_}) == 4 and os.getpid() not in {x["pid"] for x in runs_}

@@ -733,7 +733,8 @@ def _bench_child(folder, which: str, epochs: int) -> dict:
     return json.loads(out.read_text())
 
 
-def benchmark(folder, epochs: int = 2, rounds: int = 2, isolate: bool = True) -> dict:
+def benchmark(folder, epochs: int = 2, rounds: int = 2, isolate: bool = True,
+              log: Callable[[str], None] | None = None) -> dict:
   """Env steps per second of the finished collection in `folder` (its PPO run and the whole collection) next to
   `brax.training.agents.ppo.train` called directly on the same env with the same settings, timed now on this
   machine.
@@ -744,7 +745,8 @@ def benchmark(folder, epochs: int = 2, rounds: int = 2, isolate: bool = True) ->
   reuses JAX's and XLA's in-memory caches (on an H200, Ant: ours first 81.6 s, bare second 39.5 s for the same
   steps at the same steady rate). `rounds` rounds alternate the order (ours then bare, bare then ours, ...) so
   that what the machine does over time (clocks, file caches) falls on both alike; the figures are the medians
-  over rounds, each round's are kept under "rounds". isolate=False runs them in this process, ours first.
+  over rounds, each round's are kept under "rounds". isolate=False runs them in this process, ours first. `log`
+  (e.g. print) gets a line as each run starts and ends.
 
   ours_steady_sps: median of brax's own training/sps over the recorded run's checkpoint intervals, each segment's
   first (which includes compilation) left out; ours_train_sps: PPO env steps / PPO wall time (compilation, segment
@@ -766,7 +768,12 @@ def benchmark(folder, epochs: int = 2, rounds: int = 2, isolate: bool = True) ->
     order = BENCH_RUNS if k % 2 == 0 else BENCH_RUNS[::-1]
     got = {}
     for which in order:
+      if log:
+        log(f"[bench] round {k + 1}/{rounds}: {which} ({'a fresh process' if isolate else 'this process'})")
+      t0 = time.time()
       got.update(run(which))
+      if log:
+        log(f"[bench] round {k + 1}/{rounds}: {which} done in {time.time() - t0:.1f} s")
     got["order"] = list(order)
     got["ratio_steady"] = got["ours_now_steady_sps"] / got["bare_steady_sps"]
     got["ratio_wall"] = got["bare_wall_s"] / got["ours_now_wall_s"]
@@ -806,7 +813,8 @@ if __name__ == "__main__":
     if _a.only:
       _r = bench_one(_a.bench, _a.only, _a.epochs)
     else:
-      _r = benchmark(_a.bench, _a.epochs, rounds=_a.rounds, isolate=not _a.same_process)
+      _r = benchmark(_a.bench, _a.epochs, rounds=_a.rounds, isolate=not _a.same_process,
+                     log=lambda m: print(m, file=sys.stderr, flush=True))
   except (UserError, RuntimeError) as _e:
     raise SystemExit(f"d4rl --bench: error: {_e}") from None
   if _a.only:
