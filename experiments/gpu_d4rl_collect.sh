@@ -7,7 +7,8 @@
 # training folder (--ppo-checkpoint, no training). Every step prints its wall time ("TIME ..."). Once an env's data
 # exist and time is left, a benchmark runs our PPO trainer and bare brax ppo.train on the same env with the same
 # settings, each in a fresh process (BENCH_ROUNDS rounds, default 1, the order alternating between rounds), and
-# prints "BENCH ...": their env steps/s and wall times and the ratios, plus the recorded run's rates against the bare one (doi_jax.collection.d4rl.benchmark) -> $OUT/bench_ENV.json.
+# prints "BENCH ...": their env steps/s and wall times and the ratios, plus the recorded run's rates against the
+# bare one (doi_jax.collection.d4rl.benchmark) -> $OUT/bench_ENV.json.
 # After every call the small part (each ENV-mixture/training: policies, segments, metrics, evaluation; every
 # collect.json; the bench JSONs) is packed into $OUT/d4rl_small.tgz: carried back as .carry/d4rl_small.tgz, a fresh
 # machine continues from the finished segments. A recipe whose collect.json came back counts as done there: its .hdf5
@@ -100,7 +101,7 @@ EOF
 print(int((max(r['seconds'] for r in s) * 1.2 + 170) * $rounds))")
     if (( $(left) > need + 30 )); then
       t0=$(date +%s)
-      echo "[bench] $(date +%T) $env: our PPO trainer and bare brax ppo.train in one run (needs ~${need}s)" | tee -a "$log"
+      echo "[bench] $(date +%T) $env: our PPO trainer and bare brax ppo.train, each in a fresh process, $rounds round(s) (needs ~${need}s)" | tee -a "$log"
       timeout $(( $(left) - 20 )) $PY -m doi_jax.collection.d4rl --bench "$D/$env-mixture" --rounds "$rounds" \
         --json "$bench" 2>&1 | grep -v warp | grep -v "^W[0-9]" | tail -12 | tee -a "$log"
       echo "TIME $env bench: $(( $(date +%s) - t0 )) s" | tee -a "$log"

@@ -259,6 +259,8 @@ def test_benchmark_times_our_trainer_and_bare_ppo_train_in_one_run_with_the_same
   assert r["bare_wall_s"] == pytest.approx(float(np.median([x["bare_wall_s"] for x in r["rounds"]])))
   with pytest.raises(UserError, match="--rounds must be at least 1"):
     d4rl.benchmark(collection[0] / "mixture", rounds=0)
+  with pytest.raises(UserError, match="--epochs must be at least 1, got 0"):
+    d4rl.benchmark(collection[0] / "mixture", epochs=0)
   recorded = json.loads((collection[0] / "mixture" / "training" / "done.json").read_text())
   assert r["ours_steps"] == recorded["total_steps"]  # the recorded run's figures are kept beside them
   (tmp_path / "half").mkdir()  # a collection whose PPO run is not there
@@ -321,6 +323,12 @@ def test_benchmark_times_each_run_in_a_fresh_process_of_its_own(collection, tmp_
   # a child that fails says which run, the command and its last lines
   with pytest.raises(RuntimeError, match=r"(?s)the benchmark's ours run failed .*--only ours.*no collect.json there"):
     d4rl._bench_child(tmp_path / "missing", "ours", 2)
+  # --only is one run in this process: options of the whole benchmark are refused with it, nothing written
+  bad = subprocess.run([sys.executable, "-m", "doi_jax.collection.d4rl", "--bench", str(collection[0] / "mixture"),
+                        "--only", "bare", "--rounds", "3", "--json", str(tmp_path / "x.json")],
+                       capture_output=True, text=True)
+  assert bad.returncode == 2 and "--rounds and --same-process do not apply" in bad.stderr
+  assert not (tmp_path / "x.json").exists()
 
 
 def test_files_validate_with_the_projects_loader(collection):

@@ -668,8 +668,10 @@ def main(argv: list[str]) -> int:
 
 # --- benchmark: our collector's PPO rate against bare brax ppo.train --------------------------------------------
 
-def _bench_inputs(folder):
+def _bench_inputs(folder, epochs: int):
   """The finished collection in `folder`: (its config, its results, the PPO run's done.json and metrics records)."""
+  if epochs < 1:
+    raise UserError(f"--epochs must be at least 1, got {epochs}")
   folder = Path(folder)
   for need in (folder / "collect.json", folder / "training" / "done.json", folder / "training" / "metrics.jsonl"):
     if not need.is_file():
@@ -700,7 +702,7 @@ def bench_one(folder, which: str, epochs: int = 2) -> dict:
   from jax.experimental.compilation_cache import compilation_cache
   if which not in BENCH_RUNS:
     raise UserError(f"--only: {which!r} is not one of {', '.join(BENCH_RUNS)}")
-  cfg, _, done, _ = _bench_inputs(folder)
+  cfg, _, done, _ = _bench_inputs(folder, epochs)
   trained = configs.from_dict(PPOConfig, done["ppo"])
   env = envs.make(cfg.env, **env_overrides(cfg))
   cache_was = jax.config.jax_enable_compilation_cache
@@ -753,11 +755,12 @@ def benchmark(folder, epochs: int = 2, rounds: int = 2, isolate: bool = True,
   restarts, checkpoint files included); ours_collection_sps: PPO env steps / the whole collection's time (plus
   the evaluation and writing the files); these come from the recorded run, which may have used another card.
   ours_now_* and bare_*: the runs now (steady: the last interval's training/sps; wall: the run's time,
-  compilation included). The comparison is the same-run ratios: ratio_same_run_steady (steady rates, ours / bare)
+  compilation included; medians over rounds, while ours_now_sps and bare_sps, every interval's rate, are the first
+  round's). The comparison is the same-run ratios: ratio_same_run_steady (steady rates, ours / bare)
   and ratio_same_run_wall (bare wall time / ours)."""
   if rounds < 1:
     raise UserError(f"--rounds must be at least 1, got {rounds}")
-  cfg, res, done, records = _bench_inputs(folder)
+  cfg, res, done, records = _bench_inputs(folder, epochs)
   firsts = {min(r["step"] for r in records if r["segment"] == k) for k in {r["segment"] for r in records}}
   steady = [r["training/sps"] for r in records if r["step"] not in firsts] or [r["training/sps"] for r in records]
   collection_s = done["train_seconds"] + res["seconds"]["total"] - res["seconds"]["train"]
@@ -800,20 +803,23 @@ if __name__ == "__main__":
   _p = argparse.ArgumentParser(description="benchmark a finished D4RL collection's PPO against bare brax ppo.train")
   _p.add_argument("--bench", required=True, metavar="DIR", help="a finished collection folder (the one that trained)")
   _p.add_argument("--epochs", type=int, default=2, help="checkpoint intervals of each timed run")
-  _p.add_argument("--rounds", type=int, default=2,
-                  help="rounds of both runs, the order alternating (ours first, then bare first, ...); medians")
+  _p.add_argument("--rounds", type=int, default=None,
+                  help="rounds of both runs, the order alternating (ours first, then bare first, ...); medians "
+                       "(default 2)")
   _p.add_argument("--same-process", action="store_true",
                   help="time both runs in this process (the second then reuses in-memory caches)")
   _p.add_argument("--only", choices=BENCH_RUNS, default=None,
                   help="time one run in this process and write its figures (what each fresh process does)")
   _p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
   _a = _p.parse_args()
+  if _a.only and (_a.rounds is not None or _a.same_process):
+    _p.error("--only times one run in this process: --rounds and --same-process do not apply to it")
   from doi_jax.fileio import write_json
   try:
     if _a.only:
       _r = bench_one(_a.bench, _a.only, _a.epochs)
     else:
-      _r = benchmark(_a.bench, _a.epochs, rounds=_a.rounds, isolate=not _a.same_process,
+      _r = benchmark(_a.bench, _a.epochs, rounds=2 if _a.rounds is None else _a.rounds, isolate=not _a.same_process,
                      log=lambda m: print(m, file=sys.stderr, flush=True))
   except (UserError, RuntimeError) as _e:
     raise SystemExit(f"d4rl --bench: error: {_e}") from None
