@@ -286,7 +286,9 @@ the CPU measurements. π_E gets 90000 weighted-BC steps (`paper`: 20000), as man
 20000 + 350 × 200 in the loop): on a 240k-row mixture of the GPU HalfCheetah expert's data (CPU, V_E 50000 steps,
 16 episodes) π_E scored 61.7 with 20000 and 98.9 with 90000 (BC on the expert rows: 102.1 / 103.3), and on the GPU
 mixtures, trained with 20000, π_E scored 79.8 (HalfCheetah) and 96.2 (Walker2d) against its ε = 0 skills' 97.9-100.4
-and 101.8-101.9 (experiments/results/d4rl_cpu/halfcheetah_gpuexpert_bc_steps/, experiments/results/d4rl/)."""
+and 101.8-101.9 (experiments/results/d4rl_cpu/halfcheetah_gpuexpert_bc_steps/, experiments/results/d4rl/). With 90000,
+π_E scored 105.5 on the GPU HalfCheetah mixture of PPO's best checkpoint, its ε = 0 skills 93.9-104.6, and Ant's
+107.1 (experiments/results/d4rl/halfcheetah/doi_best/, experiments/results/d4rl/ant/doi/)."""
 
 NAMED = {"default": DEFAULT, "paper": PAPER, "d4rl": D4RL, "d4rl_cpu": D4RL_CPU}
 
