@@ -283,7 +283,7 @@ that η_E collapses onto a handful of rows (effective sample size < 0.05 %) and 
 HalfCheetah mixture, against 93 / 113 / 114 (seeds 0 / 1 / 2) with this one (experiments/results/d4rl_cpu/). The
 discriminator sees the datasets' `disc_projection` (x velocity, torso height and pitch) and the BC is weighted, as in
 the CPU measurements. π_E gets 90000 weighted-BC steps (`paper`: 20000), as many as an ε = 0 skill gets in all (π_E's
-20000 + 350 × 200 in the loop): on a 240k-row mixture of the GPU HalfCheetah expert's data (CPU, V_E 50000 steps,
+20000 + 350 × 200 in the loop): on a 240k-row mixture of the GPU HalfCheetah run's last checkpoint (1509.5; CPU, V_E 50000 steps,
 16 episodes) π_E scored 61.7 with 20000 and 98.9 with 90000 (BC on the expert rows: 102.1 / 103.3), and on the GPU
 mixtures, trained with 20000, π_E scored 79.8 (HalfCheetah) and 96.2 (Walker2d) against its ε = 0 skills' 97.9-100.4
 and 101.8-101.9 (experiments/results/d4rl_cpu/halfcheetah_gpuexpert_bc_steps/, experiments/results/d4rl/). With 90000,
