@@ -19,10 +19,13 @@ export XLA_PYTHON_CLIENT_PREALLOCATE=false
 # collect/train/eval go on).
 export PYOPENGL_PLATFORM=egl
 _egl_ok() { python3 -c "from mujoco.egl import GLContext as C; c = C(64, 64); c.make_current(); c.free()" >/dev/null 2>&1; }
+_gl="the machine's own GL loader"
 if ! _egl_ok && [ -e .gl/libEGL.so.1 ]; then
   export LD_LIBRARY_PATH=$PWD/.gl${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}
   export __EGL_VENDOR_LIBRARY_FILENAMES=$PWD/.gl/10_nvidia.json
+  _gl="the carried .gl loader"
 fi
-if _egl_ok; then echo "gpu_setup: EGL rendering works"; else
+# Which loader worked is printed: where it is the machine's own, .gl need not be carried (1 MB of the 64 MiB).
+if _egl_ok; then echo "gpu_setup: EGL rendering works (with ${_gl})"; else
   echo "gpu_setup: EGL rendering unavailable here; MUJOCO_GL=disabled (no videos)"; export MUJOCO_GL=disabled
 fi

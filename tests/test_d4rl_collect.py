@@ -694,3 +694,25 @@ def test_expert_checkpoint_rules():
   with pytest.raises(UserError, match=r"--expert-checkpoint 15: RUN has no checkpoint at 15 env steps; its "
                                       r"checkpoints: 0, 10, 20, 30"):
     d4rl.pick_expert(returns, steps, "15", where="RUN")
+
+
+SHIPPED_WALKER = ROOT / "experiments/results/d4rl/walker2d/short_expert/training"
+
+
+def test_the_committed_walker2d_expert_recollects_and_walks_on_cpu(tmp_path):
+  """The PPO run kept in the repository (policies, config, record) makes a Walker2d mixture again without training,
+  reads its folder without writing into it, and its expert walks where the random policy falls."""
+  before = {p.relative_to(SHIPPED_WALKER): p.read_bytes() for p in SHIPPED_WALKER.rglob("*") if p.is_file()}
+  res = d4rl.collect_dataset(tmp_path / "w", "d4rl", env="walker2d", recipe="mixture", progress=False,
+                             ppo_checkpoint=str(SHIPPED_WALKER), expert_checkpoint="29491200", episode_length=300,
+                             offline_episodes=3, expert_share=1 / 3, collect_envs=3, eval_episodes=1,
+                             reference_episodes=2)
+  after = {p.relative_to(SHIPPED_WALKER): p.read_bytes() for p in SHIPPED_WALKER.rglob("*") if p.is_file()}
+  assert after == before
+  assert res["expert"]["checkpoint"] == 29491200
+  # 300 steps: the expert walks all of them (~4 reward per step); the random policy falls within ~20 (the GPU's
+  # 1000-step references: 4095.0 and 3.0)
+  assert res["expert"]["return"] > 900, res["expert"]
+  assert res["reference_returns"]["random"] < 50, res["reference_returns"]
+  offline, expert = load_pair(tmp_path / "w")
+  assert offline.observations.shape == (900, 17) and expert.observations.shape == (300, 17)
